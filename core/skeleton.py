@@ -110,7 +110,12 @@ class Segment:
     dof : tuple of str
         The joint's rotational degrees of freedom, in order, as ``"<axis>:<meaning>"``
         (axes of the parent segment's frame: x = lateral/right, y = forward, z = up in the
-        reference pose).  The root segment's 6 DOF are the global translation and rotation.
+        reference pose).  An axis may carry a sign (``"-x"``): the DOF is then a rotation about
+        the negative axis, chosen so that flexion, abduction and internal rotation are positive
+        on both sides (knee, lumbar and neck flexion turn about -x; right abduction about -y;
+        left internal rotation about -z).  The rotations compose intrinsically in the listed
+        order (``R = R_1 R_2 R_3``, see :mod:`core.physics`).  The root segment's 6 DOF are the
+        global translation and rotation (``R_root = Rz Rx Ry``).
     anthro : str
         Name of the segment in the anthropometric tables (de Leva 1996 / Dumas 2007).
     """
@@ -128,27 +133,27 @@ SEGMENTS: Tuple[Segment, ...] = (
     Segment("pelvis", None, "pelvis", ("lumbar", "l_hip", "r_hip"),
             ("tx", "ty", "tz", "rz", "rx", "ry"), "pelvis"),
     Segment("trunk", "pelvis", "lumbar", ("neck", "thorax"),
-            ("x:flexion", "y:lateral_bending", "z:axial_rotation"), "trunk"),
+            ("-x:flexion", "y:lateral_bending", "z:axial_rotation"), "trunk"),
     Segment("head", "trunk", "neck", ("head",),
-            ("x:flexion", "y:lateral_bending"), "head"),
+            ("-x:flexion", "y:lateral_bending"), "head"),
     Segment("l_upper_arm", "trunk", "l_shoulder", ("l_elbow",),
-            ("x:flexion", "y:abduction", "z:rotation"), "upper_arm"),
+            ("x:flexion", "y:abduction", "-z:rotation"), "upper_arm"),
     Segment("l_forearm", "l_upper_arm", "l_elbow", ("l_wrist",),
             ("x:flexion",), "forearm_hand"),
     Segment("r_upper_arm", "trunk", "r_shoulder", ("r_elbow",),
-            ("x:flexion", "y:abduction", "z:rotation"), "upper_arm"),
+            ("x:flexion", "-y:abduction", "z:rotation"), "upper_arm"),
     Segment("r_forearm", "r_upper_arm", "r_elbow", ("r_wrist",),
             ("x:flexion",), "forearm_hand"),
     Segment("l_thigh", "pelvis", "l_hip", ("l_knee",),
-            ("x:flexion", "y:abduction", "z:rotation"), "thigh"),
+            ("x:flexion", "y:abduction", "-z:rotation"), "thigh"),
     Segment("l_shank", "l_thigh", "l_knee", ("l_ankle",),
-            ("x:flexion",), "shank"),
+            ("-x:flexion",), "shank"),
     Segment("l_foot", "l_shank", "l_ankle", ("l_toe", "l_heel"),
             ("x:flexion",), "foot"),
     Segment("r_thigh", "pelvis", "r_hip", ("r_knee",),
-            ("x:flexion", "y:abduction", "z:rotation"), "thigh"),
+            ("x:flexion", "-y:abduction", "z:rotation"), "thigh"),
     Segment("r_shank", "r_thigh", "r_knee", ("r_ankle",),
-            ("x:flexion",), "shank"),
+            ("-x:flexion",), "shank"),
     Segment("r_foot", "r_shank", "r_ankle", ("r_toe", "r_heel"),
             ("x:flexion",), "foot"),
 )

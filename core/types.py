@@ -10,6 +10,7 @@ with ``allow_pickle=False``.
 from __future__ import annotations
 
 import json
+import zipfile
 from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import Dict, List, Optional, Sequence, Tuple
@@ -357,7 +358,7 @@ def _load_npz(path: "str | Path", kind: str) -> Tuple[dict, Dict[str, np.ndarray
             arrays = {k: z[k] for k in z.files}
     except FileNotFoundError:
         raise InputFormatError("file not found", path=path) from None
-    except (ValueError, OSError) as exc:
+    except (ValueError, OSError, EOFError, zipfile.BadZipFile) as exc:
         raise InputFormatError(f"not a readable .npz file ({exc})", path=path) from None
     if "meta" not in arrays:
         raise InputFormatError("no 'meta' entry; not a MonoKinetics file", path=path)

@@ -1,0 +1,41 @@
+"""Everything of MonoKinetics that touches Blender.
+
+Modules
+-------
+``convert``     the scene boundary: pixel / unit / axis / frame mapping, import plans (numpy only).
+``anim``        keyframes in bulk, hiding Blender 4.2-4.3 vs 4.4+/5.x action APIs.
+``build``       creates collections, objects and actions from a plan, all or nothing.
+``properties``  ``scene.monokinetics`` and the add-on preferences.
+``operators``   ``monokinetics.import_tracks``, ``monokinetics.import_mocap``.
+``ui``          the sidebar panel (View3D > Sidebar > MonoKinetics).
+``batch``       headless entry point: ``blender -b --python addon/batch.py -- --help``.
+
+Registration is one explicit ``classes`` tuple; :func:`unregister` mirrors :func:`register`.
+"""
+from __future__ import annotations
+
+import bpy
+
+from . import operators, properties, ui
+
+classes = (
+    properties.MONOKINETICS_PG_scene,
+    properties.MONOKINETICS_preferences,
+    operators.MONOKINETICS_OT_import_tracks,
+    operators.MONOKINETICS_OT_import_mocap,
+    ui.MONOKINETICS_PT_main,
+)
+
+_register_classes, _unregister_classes = bpy.utils.register_classes_factory(classes)
+
+
+def register():
+    _register_classes()
+    properties.register_scene_property()
+    bpy.types.TOPBAR_MT_file_import.append(operators.menu_import)
+
+
+def unregister():
+    bpy.types.TOPBAR_MT_file_import.remove(operators.menu_import)
+    properties.unregister_scene_property()
+    _unregister_classes()
