@@ -6,7 +6,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-ezc3d = pytest.importorskip("ezc3d")
+import ezc3d  # a pinned dependency (requirements-dev.txt): fail, never skip, without it
 
 from core.errors import (EmptyInputError, InputFormatError, InvalidValueError,  # noqa: E402
                          UnknownJointError)

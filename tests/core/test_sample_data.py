@@ -86,8 +86,6 @@ def test_opensim_files_parse():
 
 
 def test_subject01_walk_npz():
-    if not (ROOT / "core" / "io" / "trc.py").is_file():
-        pytest.skip("core/io/trc.py (another module) not written yet: npz not built")
     m = Motion3D.load_npz(SAMPLE / "opensim" / "subject01_walk.npz")
     assert m.fps == 60.0 and m.n_frames == 151
     assert [p.name for p in m.force_plates] == ["right", "left"]
