@@ -6,8 +6,11 @@ Modules
 ``anim``        keyframes in bulk, hiding Blender 4.2-4.3 vs 4.4+/5.x action APIs.
 ``build``       creates collections, objects and actions from a plan, all or nothing.
 ``properties``  ``scene.monokinetics`` and the add-on preferences.
-``operators``   ``monokinetics.import_tracks``, ``monokinetics.import_mocap``.
-``ui``          the sidebar panel (View3D > Sidebar > MonoKinetics).
+``operators``   ``monokinetics.import_tracks``, ``monokinetics.import_mocap``,
+                ``monokinetics.bake_result``, ``monokinetics.export_csv`` / ``export_opensim``.
+``bake_plan``   every number of a result bake (numpy only).
+``bake``        bakes a ``core.result.Result`` into one collection, all or nothing.
+``ui``          the sidebar panel (View3D > Sidebar > MonoKinetics) and its Result sub-panel.
 ``batch``       headless entry point: ``blender -b --python addon/batch.py -- --help``.
 
 Registration is one explicit ``classes`` tuple; :func:`unregister` mirrors :func:`register`.
@@ -23,7 +26,11 @@ classes = (
     properties.MONOKINETICS_preferences,
     operators.MONOKINETICS_OT_import_tracks,
     operators.MONOKINETICS_OT_import_mocap,
+    operators.MONOKINETICS_OT_bake_result,
+    operators.MONOKINETICS_OT_export_csv,
+    operators.MONOKINETICS_OT_export_opensim,
     ui.MONOKINETICS_PT_main,
+    ui.MONOKINETICS_PT_result,
 )
 
 _register_classes, _unregister_classes = bpy.utils.register_classes_factory(classes)

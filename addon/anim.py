@@ -2,7 +2,7 @@
 
 * Blender 4.4 and later use *slotted actions*: an action has slots (one per animated data-block)
   and layers / strips whose channelbags hold the F-curves; ``Action.fcurves`` is gone in 5.0.
-  Here one action animates a whole import, with one slot per object.
+  Here one action animates a whole import, with one slot per animated data-block.
 * Blender 4.2 - 4.3 have the legacy flat ``Action.fcurves``; an action animates whatever uses
   it, so every object gets an action of its own.
 
@@ -70,8 +70,9 @@ def animate_objects(action_name: str,
     action_name : str
         Name of the new action (4.4+: the one shared action; 4.2-4.3: the prefix of one action
         per object, ``"<action_name>.<object name>"``).
-    items : iterable of (Object, sequence of Channel)
-        Objects (without animation data) and the F-curves to create on them.
+    items : iterable of (ID, sequence of Channel)
+        Data-blocks without animation data (objects, or e.g. camera data: the slot / action
+        ID type follows ``ID.id_type``) and the F-curves to create on them.
     created : list
         Every action this function creates is appended as soon as it exists, so a caller can
         remove them if anything fails midway.
@@ -80,7 +81,7 @@ def animate_objects(action_name: str,
         action = bpy.data.actions.new(action_name)
         created.append(action)
         for obj, channels in items:
-            slot = action.slots.new(id_type='OBJECT', name=obj.name)
+            slot = action.slots.new(id_type=obj.id_type, name=obj.name)
             adt = obj.animation_data_create()
             adt.action = action
             adt.action_slot = slot
@@ -91,7 +92,7 @@ def animate_objects(action_name: str,
         for obj, channels in items:
             action = bpy.data.actions.new(f"{action_name}.{obj.name}")
             created.append(action)
-            action.id_root = 'OBJECT'
+            action.id_root = obj.id_type
             adt = obj.animation_data_create()
             adt.action = action
             for ch in channels:

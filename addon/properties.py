@@ -2,7 +2,7 @@
 from __future__ import annotations
 
 import bpy
-from bpy.props import FloatProperty, StringProperty
+from bpy.props import BoolProperty, FloatProperty, StringProperty
 
 # the extension's own package name, bl_ext.<repo>.monokinetics (the preferences' bl_idname)
 from .. import __package__ as base_package
@@ -41,6 +41,50 @@ class MONOKINETICS_PG_scene(bpy.types.PropertyGroup):
         name="Tracks Info", description="Summary of the last 2D track import", default="")
     mocap_info: StringProperty(
         name="Mocap Info", description="Summary of the last motion capture import", default="")
+
+    # bake of a pipeline result (addon/bake.py)
+    result_path: StringProperty(
+        name="Result",
+        description="MonoKinetics result file (.npz) to bake into the scene",
+        subtype='FILE_PATH',
+    )
+    grf_scale: FloatProperty(
+        name="GRF Scale",
+        description="Newtons per metre of ground-reaction-force arrow",
+        default=1000.0, min=1.0, soft_max=10000.0,
+    )
+    grf_threshold: FloatProperty(
+        name="Contact Threshold",
+        description="A foot carrying less than this force (newtons) shows no GRF arrow",
+        default=20.0, min=0.0, soft_max=200.0,
+    )
+    torque_scale: FloatProperty(
+        name="Torque Scale",
+        description="Newton-metres of joint torque per metre of torque-sphere radius",
+        default=1000.0, min=1.0, soft_max=10000.0,
+    )
+    bake_nrsfm: BoolProperty(
+        name="NRSfM Skeleton",
+        description="Also bake the rough NRSfM reconstruction as a grey skeleton",
+        default=True,
+    )
+    bake_camera: BoolProperty(
+        name="Recovered Camera",
+        description="Bake the recovered camera and its path, and make it the scene camera",
+        default=True,
+    )
+    result_summary: StringProperty(
+        name="Result Summary", description="Summary of the last bake (JSON)", default="")
+    result_bake: StringProperty(
+        name="Result Bake", description="Id of the last bake", default="")
+
+    def bake_settings(self, first_frame: int):
+        """The bake's settings (:class:`.bake_plan.BakeSettings`) from these properties."""
+        from .bake_plan import BakeSettings
+
+        return BakeSettings(grf_scale=self.grf_scale, grf_threshold=self.grf_threshold,
+                            torque_scale=self.torque_scale, nrsfm=self.bake_nrsfm,
+                            camera=self.bake_camera, first_frame=first_frame)
 
 
 class MONOKINETICS_preferences(bpy.types.AddonPreferences):

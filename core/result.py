@@ -38,6 +38,9 @@ class CameraPath:
     focal_px : (F,) focal length in pixels (``model == "perspective"``; NaN otherwise).
     image_size : (width, height) in pixels.
     residual_px : (F,) RMS reprojection error of the visible joints per frame.
+    principal_point : (cx, cy) in pixels, optional
+        Where the optical axis meets the image; ``None`` = the centre of ``image_size``
+        (:func:`core.camera.recover_camera_path` sets it when the tracks give no image size).
     """
 
     position: np.ndarray
@@ -47,6 +50,7 @@ class CameraPath:
     focal_px: np.ndarray
     image_size: Tuple[int, int]
     residual_px: np.ndarray
+    principal_point: Optional[Tuple[float, float]] = None
 
 
 @dataclass(frozen=True)
@@ -191,10 +195,12 @@ class Result:
         if "camera_position" in arrays:
             camera = CameraPath(**{f.name: (arrays.pop("camera_" + f.name)
                                             if "camera_" + f.name in arrays
-                                            else meta.pop("camera_" + f.name))
+                                            else meta.pop("camera_" + f.name, f.default))
                                    for f in fields(CameraPath)})
+            pp = camera.principal_point
             camera = CameraPath(**{**camera.__dict__,
-                                   "image_size": tuple(camera.image_size)})
+                                   "image_size": tuple(camera.image_size),
+                                   "principal_point": None if pp is None else tuple(pp)})
         kw = {}
         for f in fields(cls):
             if f.name == "camera":
