@@ -1,0 +1,205 @@
+"""Dormand-Prince 5(4) adaptive Runge-Kutta integration in numpy, batched.
+
+Batching: all B members advance with **one shared step size**; the error of a step is the RMS
+norm of every member's local error estimate (scaled by ``atol + rtol |y|``), and the step is
+accepted when the *largest* member norm is <= 1.  Each member therefore meets the tolerance
+individually; a batch takes the steps its hardest member needs.  Sharing the step keeps the
+whole integration a sequence of large vectorised RHS calls, and gives finite-difference
+perturbations (fitting) one common discretisation, which keeps their differences smooth.
+
+Dense output at the requested times uses the 4th-order continuous extension of Dormand-Prince
+(Hairer, Norsett & Wanner, *Solving ODEs I*, Sec. II.6), so frame times never shorten steps.
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Callable, Optional
+
+import numpy as np
+
+from ..errors import CancelledError, InvalidValueError, ShapeError, SolverError
+
+# Dormand & Prince (1980) coefficients
+_C = np.array([0.0, 1 / 5, 3 / 10, 4 / 5, 8 / 9, 1.0, 1.0])
+_A = [
+    [],
+    [1 / 5],
+    [3 / 40, 9 / 40],
+    [44 / 45, -56 / 15, 32 / 9],
+    [19372 / 6561, -25360 / 2187, 64448 / 6561, -212 / 729],
+    [9017 / 3168, -355 / 33, 46732 / 5247, 49 / 176, -5103 / 18656],
+    [35 / 384, 0.0, 500 / 1113, 125 / 192, -2187 / 6784, 11 / 84],
+]
+# einsum, not tensordot: a (s, B n) GEMV would be multi-threaded by OpenBLAS (slow when loaded)
+_AS = [np.array(row, dtype=float) for row in _A]
+_B5 = np.array([35 / 384, 0.0, 500 / 1113, 125 / 192, -2187 / 6784, 11 / 84, 0.0])
+_B4 = np.array([5179 / 57600, 0.0, 7571 / 16695, 393 / 640, -92097 / 339200, 187 / 2100,
+                1 / 40])
+_E = _B5 - _B4
+# dense output (Hairer's contd5 coefficients)
+_D = np.array([-12715105075 / 11282082432, 0.0, 87487479700 / 32700410799,
+               -10690763975 / 1880347072, 701980252875 / 199316789632,
+               -1453857185 / 822651844, 69997945 / 29380423])
+
+
+@dataclass
+class IntegrationStats:
+    """Counters of one integration."""
+
+    n_steps: int = 0
+    n_rejected: int = 0
+    n_rhs: int = 0
+    h_min: float = np.inf
+    h_max: float = 0.0
+
+
+def _rms(x: np.ndarray) -> np.ndarray:
+    return np.sqrt(np.mean(x * x, axis=-1))
+
+
+def dopri5(fun: Callable[[float, np.ndarray], np.ndarray], t0: float, y0: np.ndarray,
+           t_eval: np.ndarray, *, rtol: float = 1e-6, atol: float = 1e-8,
+           max_step: float = np.inf, first_step: Optional[float] = None,
+           min_step: float = 1e-12, max_steps: int = 10_000_000,
+           check: Optional[Callable[[float, np.ndarray], None]] = None,
+           should_cancel: Optional[Callable[[], bool]] = None,
+           progress: Optional[Callable[[float, str], None]] = None,
+           stats: Optional[IntegrationStats] = None) -> np.ndarray:
+    """Integrate ``y' = fun(t, y)`` for a batch of states from ``t0`` to ``t_eval[-1]``.
+
+    Parameters
+    ----------
+    fun : callable (t, y (B, n)) -> (B, n)
+    t0 : float
+    y0 : ndarray, shape (B, n)
+    t_eval : ndarray, shape (F,)
+        Output times, non-decreasing, all >= t0.
+    rtol, atol : float
+        Tolerances of the per-member RMS error norm.
+    max_step, first_step, min_step : float
+        Step bounds (s); a step below ``min_step`` raises :class:`SolverError` (stiffness or
+        a singularity).
+    check : callable (t, y) -> None, optional
+        Called after every accepted step; raise :class:`SolverError` to stop (divergence).
+    should_cancel : callable () -> bool, optional
+        Polled every accepted step; True raises :class:`CancelledError`.
+    progress : callable (fraction, message), optional
+    stats : IntegrationStats, optional
+        Filled with step counters.
+
+    Returns
+    -------
+    ndarray, shape (F, B, n)
+        States at ``t_eval``.
+    """
+    y = np.array(y0, dtype=float)
+    if y.ndim != 2:
+        raise ShapeError(f"y0 must have shape (B, n), got {y.shape}")
+    te = np.asarray(t_eval, dtype=float)
+    if te.ndim != 1 or te.size == 0:
+        raise ShapeError(f"t_eval must be a non-empty 1-D array, got shape {te.shape}")
+    if np.any(np.diff(te) < 0) or te[0] < t0 - 1e-12:
+        raise InvalidValueError("t_eval must be non-decreasing and start at or after t0")
+    if not (rtol > 0 and atol > 0):
+        raise InvalidValueError(f"rtol and atol must be positive, got {rtol}, {atol}")
+    st = stats if stats is not None else IntegrationStats()
+    out = np.empty((te.size,) + y.shape)
+    t_end = float(te[-1])
+    t = float(t0)
+    k1 = fun(t, y)
+    st.n_rhs += 1
+    i_out = 0
+    while i_out < te.size and te[i_out] <= t + 1e-14:
+        out[i_out] = y
+        i_out += 1
+    if i_out == te.size:
+        return out
+    span = t_end - t
+    if first_step is None:
+        scale = atol + rtol * np.abs(y)
+        d0 = np.max(_rms(y / scale))
+        d1 = np.max(_rms(k1 / scale))
+        h0 = 1e-6 if d0 < 1e-5 or d1 < 1e-5 else 0.01 * d0 / d1
+        h0 = min(h0, span, max_step)
+        y1 = y + h0 * k1
+        f1 = fun(t + h0, y1)
+        st.n_rhs += 1
+        d2 = np.max(_rms((f1 - k1) / scale)) / h0
+        h1 = max(1e-6, h0 * 1e-3) if max(d1, d2) <= 1e-15 else (0.01 / max(d1, d2)) ** 0.2
+        h = min(100 * h0, h1)
+    else:
+        h = float(first_step)
+    h = min(h, max_step, span)
+    K = np.empty((7,) + y.shape)
+    rejected_last = False
+    nonfinite, bad_member = False, 0
+    while t < t_end:
+        if st.n_steps + st.n_rejected >= max_steps:
+            err_ = SolverError(f"more than {max_steps} steps before t = {t_end:.6g} s "
+                               f"(stopped at t = {t:.6g} s)")
+            err_.time = t
+            raise err_
+        if h < min_step:
+            why = (f"non-finite derivatives in batch member {bad_member}" if nonfinite
+                   else f"stiff or singular dynamics; worst batch member {bad_member}")
+            err_ = SolverError(f"step size fell below {min_step:g} s at t = {t:.6g} s ({why})")
+            err_.time = t
+            raise err_
+        last = t + h >= t_end - 1e-12 * max(1.0, abs(t_end))
+        if last:
+            h = t_end - t
+        K[0] = k1
+        for s in range(1, 6):
+            ys = y + h * np.einsum("s,sbn->bn", _AS[s], K[:s])
+            K[s] = fun(t + _C[s] * h, ys)
+        y_new = y + h * np.einsum("s,sbn->bn", _AS[6][:6], K[:6])
+        K[6] = fun(t + h, y_new)
+        st.n_rhs += 6
+        err_vec = h * np.einsum("s,sbn->bn", _E, K)
+        scale = atol + rtol * np.maximum(np.abs(y), np.abs(y_new))
+        err_m = _rms(err_vec / scale)                     # per batch member
+        finite = np.isfinite(err_m)
+        err = float(np.max(err_m)) if np.all(finite) else np.inf
+        nonfinite = not bool(np.all(finite))
+        bad_member = int(np.argmin(finite)) if nonfinite else int(np.argmax(err_m))
+        if err <= 1.0:
+            t_new = t + h
+            # dense output for the frame times inside (t, t_new]
+            j = i_out
+            while j < te.size and te[j] <= t_new + 1e-12:
+                j += 1
+            if j > i_out:
+                theta = ((te[i_out:j] - t) / h)[:, None, None]
+                ydiff = y_new - y
+                bspl = h * K[0] - ydiff
+                r5 = h * np.einsum("s,sbn->bn", _D, K)
+                th1 = 1.0 - theta
+                out[i_out:j] = y + theta * (ydiff + th1 * (bspl + theta * (
+                    ydiff - h * K[6] - bspl + th1 * r5)))
+                i_out = j
+            y, t, k1 = y_new, (t_end if last else t_new), K[6].copy()
+            st.n_steps += 1
+            st.h_min = min(st.h_min, h)
+            st.h_max = max(st.h_max, h)
+            if check is not None:
+                check(t, y)
+            if should_cancel is not None and should_cancel():
+                raise CancelledError(f"integration cancelled at t = {t:.6g} s")
+            if progress is not None and st.n_steps % 50 == 0:
+                progress(min(1.0, (t - t0) / max(span, 1e-300)), f"t = {t:.3f} s")
+            factor = 10.0 if err == 0 else min(10.0, max(0.2, 0.9 * err ** -0.2))
+            if rejected_last:
+                factor = min(factor, 1.0)
+            rejected_last = False
+            h = min(h * factor, max_step)
+        else:
+            st.n_rejected += 1
+            rejected_last = True
+            if not np.isfinite(err):
+                h *= 0.2
+            else:
+                h *= max(0.2, 0.9 * err ** -0.2)
+    while i_out < te.size:   # times equal to t_end within rounding
+        out[i_out] = y
+        i_out += 1
+    return out
