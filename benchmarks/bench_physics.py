@@ -2,15 +2,20 @@
 
     .venv/bin/python benchmarks/bench_physics.py [--quick]
 
-1. Equations of motion per state, single and in a batch of 256: the production path
-   (``fast_forward_dynamics``: CRBA + Cholesky below 16 states, ABA above), ABA alone, and the
-   paper's TMT formulation (``J^T M J`` + dense solve) as the reference, plus the full
-   right-hand side of a simulation (springs + 8 contact points + dynamics).
+1. Equations of motion per state, single and in a batch of 256: the simulation right-hand side
+   (springs + 8 contact points + dynamics; the single-state path for one state, the
+   batch-last ABA for 256), the public :func:`core.physics.forward_dynamics` (CRBA + Cholesky
+   for a few states, ABA for batches) and the paper's TMT formulation (``J^T M J`` + dense
+   solve, :func:`core.physics.tmt_forward_dynamics`) as the reference.
 2. One second of walking-like motion with ground contact (two spring phases, forward speed
-   1.2 m/s, heel strike): wall time of :func:`core.physics.simulate` and of
-   ``scipy.integrate.solve_ivp(method="RK45")`` on the same right-hand side and tolerances.
+   1.2 m/s, heel strike): wall time of :func:`core.physics.simulate` at the default tolerance
+   and at the previous default, and of ``scipy.integrate.solve_ivp(method="RK45")`` on the same
+   right-hand side, model and tolerances in the same run.
+3. Accuracy against a 1e-9 reference for rtol 1e-3 / 1e-4 / 1e-5 (the step-size trade-off).
+4. A batch of 64 perturbed walking simulations (a finite-difference Jacobian's worth).
 
-Timings are the minimum over repeats (the machine is shared); the load average is printed.
+Timings are the minimum over repeats (the machine is shared: the load average before and after
+is printed, and thread CPU time next to wall time for the simulations).
 """
 from __future__ import annotations
 
@@ -26,9 +31,8 @@ import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
-from core.physics import BodyModel, ContactParams, SpringParams, simulate  # noqa: E402
-from core.physics.dynamics import aba, fast_forward_dynamics, spatial_state  # noqa: E402
-from core.physics.kinematics import _fk  # noqa: E402
+from core.physics import (BodyModel, ContactParams, SpringParams, contact_positions,  # noqa: E402
+                          forward_dynamics, simulate)
 from core.physics.simulate import _state_rhs  # noqa: E402
 from core.physics.tmt import tmt_forward_dynamics  # noqa: E402
 
@@ -37,12 +41,26 @@ LENGTHS = {"lumbar": 0.10, "thorax": 0.20, "neck": 0.25, "head": 0.15, "l_should
            "r_wrist": 0.25, "l_hip": 0.09, "r_hip": 0.09, "l_knee": 0.42, "r_knee": 0.42,
            "l_ankle": 0.41, "r_ankle": 0.41, "l_heel": 0.09, "r_heel": 0.09, "l_toe": 0.16,
            "r_toe": 0.16}
+GOAL_BATCH_US = 10.0
+GOAL_WALK_S = 0.25
 
 
 def per_state(fn, batch: int, repeat: int) -> float:
     """Minimum seconds per state of ``fn()`` processing ``batch`` states."""
-    number = max(1, 200 // batch)
+    number = max(1, 400 // batch)
     return min(timeit.repeat(fn, number=number, repeat=repeat)) / number / batch
+
+
+def timed(fn, repeat: int):
+    """(min wall s, min thread CPU s, last result) of ``fn()`` over ``repeat`` runs."""
+    wall = cpu = np.inf
+    out = None
+    for _ in range(repeat):
+        t0, c0 = time.perf_counter(), time.thread_time()
+        out = fn()
+        wall = min(wall, time.perf_counter() - t0)
+        cpu = min(cpu, time.thread_time() - c0)
+    return wall, cpu, out
 
 
 def walking_setup(model: BodyModel):
@@ -55,7 +73,6 @@ def walking_setup(model: BodyModel):
     q0[idx("l_foot.flexion")] = 0.25
     q0[idx("l_upper_arm.flexion")] = -0.3
     q0[idx("r_upper_arm.flexion")] = 0.3
-    from core.physics import contact_positions
     q0[2] -= contact_positions(model, q0)[:, 2].min()      # lowest point on the floor
     qd0 = np.zeros(29)
     qd0[1] = 1.2                                            # forward walking speed
@@ -75,77 +92,105 @@ def walking_setup(model: BodyModel):
 
 def main(argv=None) -> None:
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
-    ap.add_argument("--quick", action="store_true", help="fewer repeats")
+    ap.add_argument("--quick", action="store_true", help="fewer repeats, no accuracy table")
     args = ap.parse_args(argv)
     repeat = 3 if args.quick else 7
+    load0 = os.getloadavg()[0]
     print(f"machine: {platform.processor() or platform.machine()}, {os.cpu_count()} cores, "
           f"Python {platform.python_version()}, numpy {np.__version__}, "
-          f"load average {os.getloadavg()[0]:.2f}")
+          f"load average {load0:.2f}")
     model = BodyModel.from_segment_lengths(LENGTHS, 75.0)
     springs = SpringParams(kappa=300.0, q_rest=0.0, damping=3.0)
     contact = ContactParams(kappa_v=3e4, d_v=300.0, d_h=300.0)
     rng = np.random.default_rng(0)
 
     print("\n1. equations of motion, microseconds per state (min of repeats)")
-    print(f"   {'':34s}{'single':>10s}{'batch 256':>12s}")
+    print(f"   {'':40s}{'single':>10s}{'batch 256':>12s}")
     rows = {}
     for B in (1, 256):
         q = model.neutral_q() + rng.normal(0, 0.3, (B, 29))
+        q[:, 2] -= contact_positions(model, q)[..., 2].min(axis=1) + 0.005   # in contact
         qd = rng.normal(0, 1.0, (B, 29))
         tau = np.zeros((B, 29))
-
-        def fast():
-            sp = spatial_state(model, _fk(model, q), qd)
-            return fast_forward_dynamics(model, sp, tau)
-
-        def aba_only():
-            sp = spatial_state(model, _fk(model, q), qd)
-            return aba(model, sp, tau)
-
         rhs = _state_rhs(model, springs, contact)
         y = np.concatenate([q, qd], axis=1)
-        rows.setdefault("production EOM (CRBA<16 | ABA)", []).append(per_state(fast, B, repeat))
-        rows.setdefault("ABA", []).append(per_state(aba_only, B, repeat))
+        rows.setdefault("simulation RHS (springs+contact+EOM)", []).append(
+            per_state(lambda: rhs(0.0, y), B, repeat))
+        rows.setdefault("forward_dynamics (public API)", []).append(
+            per_state(lambda: forward_dynamics(model, q, qd, tau), B, repeat))
         rows.setdefault("TMT J^T M J + solve (reference)", []).append(
             per_state(lambda: tmt_forward_dynamics(model, q, qd, tau), B, max(2, repeat // 2)))
-        rows.setdefault("full RHS (springs+contact+EOM)", []).append(
-            per_state(lambda: rhs(0.0, y), B, repeat))
     for name, (t1, t256) in rows.items():
-        print(f"   {name:34s}{t1 * 1e6:10.1f}{t256 * 1e6:12.1f}")
-    print("   goal: <= 10 us/state in a batch of 256")
+        print(f"   {name:40s}{t1 * 1e6:10.1f}{t256 * 1e6:12.1f}")
+    rhs256 = rows["simulation RHS (springs+contact+EOM)"][1] * 1e6
+    print(f"   goal: <= {GOAL_BATCH_US:g} us/state in a batch of 256: "
+          f"{'met' if rhs256 <= GOAL_BATCH_US else 'NOT met'} ({rhs256:.1f})")
 
-    print("\n2. one second of walking-like motion with contact (rtol 1e-5, atol 1e-7)")
+    print("\n2. one second of walking-like motion with 8 contact points")
     q0, qd0, sets, ct = walking_setup(model)
     t = np.linspace(0.0, 1.0, 101)
-    t0 = time.perf_counter()
-    res = simulate(model, q0, qd0, t, sets, ct, phase_times=[0.5])
-    wall = time.perf_counter() - t0
-    st = res.stats
-    grf = res.grf()[:, 2] / (model.total_mass * 9.81)
-    print(f"   core.physics.simulate (DP5 numpy): {wall:7.3f} s   {st.n_steps} steps, "
-          f"{st.n_rejected} rejected, {st.n_rhs} RHS calls, h in [{st.h_min * 1e3:.3g}, "
-          f"{st.h_max * 1e3:.3g}] ms; peak vertical GRF {grf.max():.2f} BW, pelvis moved "
-          f"{res.q[-1, 1] - res.q[0, 1]:.2f} m")
+    sim_rep = 3
+    results = {}
+    for rtol, atol in ((1e-4, 1e-6), (1e-5, 1e-7)):
+        wall, cpu, res = timed(lambda: simulate(model, q0, qd0, t, sets, ct, phase_times=[0.5],
+                                                rtol=rtol, atol=atol), sim_rep)
+        results[rtol] = (wall, res)
+        st = res.stats
+        grf = res.grf()[:, 2] / (model.total_mass * 9.81)
+        tag = "default" if rtol == 1e-4 else "previous default"
+        print(f"   simulate, rtol {rtol:g} ({tag}): {wall:6.3f} s wall, {cpu:6.3f} s CPU; "
+              f"{st.n_steps} steps, {st.n_rejected} rejected, {st.n_rhs} RHS, "
+              f"h in [{st.h_min * 1e3:.3g}, {st.h_max * 1e3:.3g}] ms; peak vertical GRF "
+              f"{grf.max():.2f} BW, pelvis moved {res.q[-1, 1] - res.q[0, 1]:.2f} m")
+    wall = results[1e-4][0]
+    print(f"   goal: <= {GOAL_WALK_S:g} s: {'met' if wall <= GOAL_WALK_S else 'NOT met'} "
+          f"({wall:.3f} s at the default tolerance)")
     try:
         from scipy.integrate import solve_ivp
     except ImportError:  # pragma: no cover
         print("   scipy not installed: no reference timing")
-        return
-    y0 = np.concatenate([q0, qd0])
-    t0 = time.perf_counter()
-    nfev = 0
-    for i, (ta, tb) in enumerate(((0.0, 0.5), (0.5, 1.0))):
-        rhs = _state_rhs(model, sets[i], ct)
-        sol = solve_ivp(lambda tt, yy: rhs(tt, yy[None])[0], (ta, tb), y0, method="RK45",
-                        rtol=1e-5, atol=1e-7, t_eval=t[(t >= ta) & (t <= tb)])
-        nfev += sol.nfev
-        y0 = sol.y[:, -1]
-    wall_ref = time.perf_counter() - t0
-    print(f"   scipy solve_ivp RK45, same RHS:    {wall_ref:7.3f} s   {nfev} RHS calls")
-    err = np.abs(sol.y[:29, -1] - res.q[-1]).max()
-    print(f"   ratio scipy / numpy DP5: {wall_ref / wall:.2f}; final-state difference "
-          f"{err:.2e} (both at rtol 1e-5)")
-    print("   goal: <= 0.25 s")
+        solve_ivp = None
+    if solve_ivp is not None:
+        for rtol, atol in ((1e-4, 1e-6), (1e-5, 1e-7)):
+            def run_scipy():
+                y0 = np.concatenate([q0, qd0])
+                nfev = 0
+                for i, (ta, tb) in enumerate(((0.0, 0.5), (0.5, 1.0))):
+                    f = _state_rhs(model, sets[i], ct)
+                    sol = solve_ivp(lambda tt, yy: f(tt, yy[None])[0], (ta, tb), y0,
+                                    method="RK45", rtol=rtol, atol=atol,
+                                    t_eval=t[(t >= ta) & (t <= tb)])
+                    nfev += sol.nfev
+                    y0 = sol.y[:, -1]
+                return sol, nfev
+            w_ref, c_ref, (sol, nfev) = timed(run_scipy, 2)
+            w_np, res = results[rtol]
+            err = np.abs(sol.y[:29, -1] - res.q[-1]).max()
+            print(f"   scipy solve_ivp RK45, same RHS, rtol {rtol:g}: {w_ref:6.3f} s wall, "
+                  f"{nfev} RHS; ratio scipy / numpy DP5 {w_ref / w_np:.2f}; final-state "
+                  f"difference {err:.1e}")
+
+    if not args.quick:
+        print("\n3. accuracy of the walking simulation against rtol 1e-9 (max over 101 frames)")
+        ref = simulate(model, q0, qd0, t, sets, ct, phase_times=[0.5], rtol=1e-9, atol=1e-11)
+        jr, gr = ref.joint_positions(), ref.grf()
+        for rtol, atol in ((1e-3, 1e-5), (1e-4, 1e-6), (1e-5, 1e-7)):
+            wall, _, res = timed(lambda: simulate(model, q0, qd0, t, sets, ct,
+                                                  phase_times=[0.5], rtol=rtol, atol=atol), 2)
+            e = np.linalg.norm(res.joint_positions() - jr, axis=-1).max()
+            g = np.abs(res.grf() - gr).max()
+            print(f"   rtol {rtol:g}, atol {atol:g}: joints {e * 1e3:.3f} mm, GRF {g:.2f} N, "
+                  f"{res.stats.n_steps} steps, {wall:.3f} s")
+
+    print("\n4. batch of 64 walking simulations (perturbed initial velocities), 0.5 s")
+    B = 64
+    Q0 = np.tile(q0, (B, 1))
+    QD0 = np.tile(qd0, (B, 1)) + np.random.default_rng(1).normal(0, 1e-3, (B, 29))
+    t5 = np.linspace(0.0, 0.5, 51)
+    wall, cpu, res = timed(lambda: simulate(model, Q0, QD0, t5, sets[0], ct), 1)
+    print(f"   simulate, B = {B}: {wall:.2f} s wall ({wall / B * 1e3:.1f} ms per member), "
+          f"{cpu:.2f} s CPU, {res.stats.n_steps} shared steps, {res.stats.n_rhs} RHS")
+    print(f"\nload average at the end {os.getloadavg()[0]:.2f} (start {load0:.2f})")
 
 
 if __name__ == "__main__":

@@ -148,6 +148,32 @@ class ContactParams:
         out[..., :2] = (-dh * gate)[..., None] * vel[..., :2]
         return out
 
+    def forces_pb(self, pos: np.ndarray, vel: np.ndarray,
+                  out: Optional[np.ndarray] = None) -> np.ndarray:
+        """:meth:`forces` for points-first arrays (P, B, 3): the parameters (scalars or (B,))
+        broadcast over the batch axis."""
+        if out is None:
+            out = np.empty(pos.shape)
+        o = np.moveaxis(out, -1, 0)
+        self.forces_soa(np.moveaxis(pos, -1, 0), np.moveaxis(vel, -1, 0), out=o)
+        return out
+
+    def forces_soa(self, pos: np.ndarray, vel: np.ndarray,
+                   out: Optional[np.ndarray] = None) -> np.ndarray:
+        """:meth:`forces` for component-first arrays (3, P, B) (parameters broadcast over
+        the last, batch axis)."""
+        depth = self.floor_height - pos[2]                  # > 0 below the floor
+        gate = sigmoid(self.s2 * depth)
+        fv = self.kappa_v * depth
+        fv -= self.d_v * vel[2]
+        fv *= gate
+        if out is None:
+            out = np.empty(pos.shape)
+        np.multiply(fv, sigmoid(self.s1 * fv), out=out[2])
+        gate *= -self.d_h
+        np.multiply(gate, vel[:2], out=out[:2])
+        return out
+
 
 def no_contact() -> Optional[ContactParams]:
     """Marker for simulations without ground contact (free flight)."""

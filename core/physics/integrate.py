@@ -9,6 +9,14 @@ perturbations (fitting) one common discretisation, which keeps their differences
 
 Dense output at the requested times uses the 4th-order continuous extension of Dormand-Prince
 (Hairer, Norsett & Wanner, *Solving ODEs I*, Sec. II.6), so frame times never shorten steps.
+
+The last stage is evaluated at the accepted state and reused as the next step's first (FSAL):
+6 right-hand sides per step.  Step sizes follow a PI controller (Hairer's DOPRI5 choice,
+``h_new = h * 0.9 err^-(0.2 - 0.75 beta) err_prev^beta`` with ``beta = 0.04``, clamped to
+[0.2, 10]), which on the contact-stiff body model rejects fewer steps than a pure I controller
+(``beta = 0``) at the same accuracy; ``pi_beta`` selects it.  Stage combinations are one
+matrix-vector product for small states and explicit sums for large ones (a large GEMV would be
+multi-threaded by OpenBLAS, erratic on a loaded 2-core machine).
 """
 from __future__ import annotations
 
@@ -57,6 +65,30 @@ def _rms(x: np.ndarray) -> np.ndarray:
     return np.sqrt(np.mean(x * x, axis=-1))
 
 
+#: states with at most this many numbers combine stages by one GEMV (OpenBLAS runs a GEMV of
+#: m x n >= 9216 on several threads, which is erratic on a loaded 2-core machine)
+_GEMV_MAX = 1024
+
+
+def _combo(c: np.ndarray, K: np.ndarray, s: int, scale: float,
+           out: Optional[np.ndarray] = None, base: Optional[np.ndarray] = None) -> np.ndarray:
+    """``base + scale * sum_i c_i K_i`` over the first ``s`` stages (zero coefficients
+    skipped)."""
+    if K[0].size <= _GEMV_MAX:
+        r = (c[:s] * scale) @ K[:s].reshape(s, -1)
+        r = r.reshape(K.shape[1:])
+        if base is not None:
+            r += base
+        return r
+    out = np.multiply(K[0], c[0] * scale, out=out) if c[0] != 0 else np.zeros(K.shape[1:])
+    for i in range(1, s):
+        if c[i] != 0:
+            out += K[i] * (c[i] * scale)
+    if base is not None:
+        out += base
+    return out
+
+
 def dopri5(fun: Callable[[float, np.ndarray], np.ndarray], t0: float, y0: np.ndarray,
            t_eval: np.ndarray, *, rtol: float = 1e-6, atol: float = 1e-8,
            max_step: float = np.inf, first_step: Optional[float] = None,
@@ -64,7 +96,7 @@ def dopri5(fun: Callable[[float, np.ndarray], np.ndarray], t0: float, y0: np.nda
            check: Optional[Callable[[float, np.ndarray], None]] = None,
            should_cancel: Optional[Callable[[], bool]] = None,
            progress: Optional[Callable[[float, str], None]] = None,
-           stats: Optional[IntegrationStats] = None) -> np.ndarray:
+           stats: Optional[IntegrationStats] = None, pi_beta: float = 0.04) -> np.ndarray:
     """Integrate ``y' = fun(t, y)`` for a batch of states from ``t0`` to ``t_eval[-1]``.
 
     Parameters
@@ -86,6 +118,8 @@ def dopri5(fun: Callable[[float, np.ndarray], np.ndarray], t0: float, y0: np.nda
     progress : callable (fraction, message), optional
     stats : IntegrationStats, optional
         Filled with step counters.
+    pi_beta : float
+        Weight of the previous error in the PI step-size controller (0 = I controller).
 
     Returns
     -------
@@ -133,6 +167,9 @@ def dopri5(fun: Callable[[float, np.ndarray], np.ndarray], t0: float, y0: np.nda
     K = np.empty((7,) + y.shape)
     rejected_last = False
     nonfinite, bad_member = False, 0
+    expo = 0.2 - 0.75 * pi_beta
+    err_old = 1e-4
+    n_per = y.shape[1]
     while t < t_end:
         if st.n_steps + st.n_rejected >= max_steps:
             err_ = SolverError(f"more than {max_steps} steps before t = {t_end:.6g} s "
@@ -149,19 +186,23 @@ def dopri5(fun: Callable[[float, np.ndarray], np.ndarray], t0: float, y0: np.nda
         if last:
             h = t_end - t
         K[0] = k1
-        for s in range(1, 6):
-            ys = y + h * np.einsum("s,sbn->bn", _AS[s], K[:s])
-            K[s] = fun(t + _C[s] * h, ys)
-        y_new = y + h * np.einsum("s,sbn->bn", _AS[6][:6], K[:6])
+        for s_ in range(1, 6):
+            K[s_] = fun(t + _C[s_] * h, _combo(_AS[s_], K, s_, h, base=y))
+        y_new = _combo(_AS[6], K, 6, h, base=y)
         K[6] = fun(t + h, y_new)
         st.n_rhs += 6
-        err_vec = h * np.einsum("s,sbn->bn", _E, K)
-        scale = atol + rtol * np.maximum(np.abs(y), np.abs(y_new))
-        err_m = _rms(err_vec / scale)                     # per batch member
-        finite = np.isfinite(err_m)
-        err = float(np.max(err_m)) if np.all(finite) else np.inf
-        nonfinite = not bool(np.all(finite))
-        bad_member = int(np.argmin(finite)) if nonfinite else int(np.argmax(err_m))
+        err_vec = _combo(_E, K, 7, h)
+        scale = np.maximum(np.abs(y), np.abs(y_new))
+        scale *= rtol
+        scale += atol
+        err_vec /= scale
+        err_m = np.sqrt(np.einsum("bn,bn->b", err_vec, err_vec) / n_per)   # per member RMS
+        err = float(err_m.max())
+        nonfinite = not np.isfinite(err)
+        if nonfinite:
+            finite = np.isfinite(err_m)
+            err = np.inf
+            bad_member = int(np.argmin(finite))
         if err <= 1.0:
             t_new = t + h
             # dense output for the frame times inside (t, t_new]
@@ -172,12 +213,13 @@ def dopri5(fun: Callable[[float, np.ndarray], np.ndarray], t0: float, y0: np.nda
                 theta = ((te[i_out:j] - t) / h)[:, None, None]
                 ydiff = y_new - y
                 bspl = h * K[0] - ydiff
-                r5 = h * np.einsum("s,sbn->bn", _D, K)
+                r5 = _combo(_D, K, 7, h)
                 th1 = 1.0 - theta
                 out[i_out:j] = y + theta * (ydiff + th1 * (bspl + theta * (
                     ydiff - h * K[6] - bspl + th1 * r5)))
                 i_out = j
-            y, t, k1 = y_new, (t_end if last else t_new), K[6].copy()
+            y, t = y_new, (t_end if last else t_new)
+            k1 = K[6].copy()
             st.n_steps += 1
             st.h_min = min(st.h_min, h)
             st.h_max = max(st.h_max, h)
@@ -187,7 +229,11 @@ def dopri5(fun: Callable[[float, np.ndarray], np.ndarray], t0: float, y0: np.nda
                 raise CancelledError(f"integration cancelled at t = {t:.6g} s")
             if progress is not None and st.n_steps % 50 == 0:
                 progress(min(1.0, (t - t0) / max(span, 1e-300)), f"t = {t:.3f} s")
-            factor = 10.0 if err == 0 else min(10.0, max(0.2, 0.9 * err ** -0.2))
+            if err == 0:
+                factor = 10.0
+            else:
+                factor = min(10.0, max(0.2, 0.9 * err ** -expo * err_old ** pi_beta))
+            err_old = max(err, 1e-4)
             if rejected_last:
                 factor = min(factor, 1.0)
             rejected_last = False
@@ -195,10 +241,11 @@ def dopri5(fun: Callable[[float, np.ndarray], np.ndarray], t0: float, y0: np.nda
         else:
             st.n_rejected += 1
             rejected_last = True
+            bad_member = bad_member if nonfinite else int(np.argmax(err_m))
             if not np.isfinite(err):
                 h *= 0.2
             else:
-                h *= max(0.2, 0.9 * err ** -0.2)
+                h *= max(0.2, 0.9 * err ** -expo)
     while i_out < te.size:   # times equal to t_end within rounding
         out[i_out] = y
         i_out += 1

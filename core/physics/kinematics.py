@@ -2,15 +2,20 @@
 
 Every function takes ``q`` of shape (29,) or (B, 29) and returns arrays with the same leading
 shape (none, or B).  Conventions are in :mod:`core.physics.model`.
+
+The computation itself runs in :mod:`._engine` (few states: batch-first arrays, ``matmul``) or
+:mod:`._batch` (many states: batch-last arrays); this module converts to the documented
+batch-first, skeleton-order layouts.
 """
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from typing import Tuple
 
 import numpy as np
 
 from ..errors import InvalidValueError, ShapeError
+from . import _batch, _engine
 from .model import TOPOLOGY, BodyModel
 
 _T = TOPOLOGY
@@ -18,39 +23,9 @@ _NSEG = len(_T.parent)
 _NDOF = len(_T.dof_segment)
 
 _E3 = np.eye(3)
-_PARENT1 = _T.parent + 1          # index into arrays with the world frame at slot 0
-_ANC_F = _T.anc_seg.astype(float)  # (13, 13)
 _ROT = _T.rot_dofs                # (26,) rotational DOFs; "rot index" r <-> DOF _ROT[r]
-_NROT = len(_ROT)
-_ROT_SEG = _T.rot_slot[:, 0]
-_ROT_SLOT = _T.rot_slot[:, 1]
-_ROT_AXIS = _T.dof_axis[_ROT]
-_ROT_SIGN = _T.dof_sign[_ROT]
-_ROT_OF_DOF = np.full(_NDOF, _NROT)
-_ROT_OF_DOF[_ROT] = np.arange(_NROT)
-# elementary rotation of every rotational DOF, flattened 3x3 (Rodrigues about a unit axis):
-# R = a a^T + cos (I - a a^T) + sin [a]x ; row _NROT is the identity (padding)
-_EBASE = np.zeros((_NROT + 1, 9))
-_EBASE[_NROT] = _E3.ravel()
-_CP1 = np.empty(_NROT, int)
-_CP2 = np.empty(_NROT, int)
-_SP = np.empty(_NROT, int)
-_MSP = np.empty(_NROT, int)
-for _r, _a in enumerate(_ROT_AXIS):
-    _b, _c = (_a + 1) % 3, (_a + 2) % 3
-    _EBASE[_r, 4 * _a] = 1.0
-    _CP1[_r], _CP2[_r] = 4 * _b, 4 * _c
-    _SP[_r], _MSP[_r] = 3 * _c + _b, 3 * _b + _c     # [a]x: +1 at (c, b), -1 at (b, c)
-_R26 = np.arange(_NROT)
-# slot layout (13, 3) of rot indices, padded with the identity row
-_SLOT_ROT = np.where(_T.slot_sign != 0, _ROT_OF_DOF[_T.slot_dof], _NROT)
 # Levi-Civita as (3, 9): [a]x = (a @ _EPS9).reshape(3, 3)
-_EPS9 = np.zeros((3, 9))
-for _i, _j, _k in ((0, 1, 2), (1, 2, 0), (2, 0, 1)):
-    _EPS9[_k, 3 * _i + _j] = -1.0
-    _EPS9[_k, 3 * _j + _i] = 1.0
-_I1 = np.array([1, 2, 0])
-_I2 = np.array([2, 0, 1])
+_EPS9 = _engine.EPS9
 
 
 def cross(a: np.ndarray, b: np.ndarray) -> np.ndarray:
@@ -103,6 +78,8 @@ class Kinematics:
     com: np.ndarray
     rot_axis: np.ndarray
     rot_point: np.ndarray
+    #: the engine's internal state these arrays came from (reused by dynamics), or None
+    engine_state: object = field(default=None, repr=False, compare=False)
 
     @property
     def axis(self) -> np.ndarray:
@@ -118,35 +95,64 @@ class Kinematics:
         return out
 
 
+_SKEL_PARENT = _T.parent
+_ROT_SEG_SK = _T.dof_segment[_ROT]
+
+
+def engine_state(model: BodyModel, q: np.ndarray, pool=None):
+    """Internal kinematic state of a batch q (B, 29): :mod:`._batch` layout for large
+    batches (arrays from ``pool``, a :class:`._batch.Pool`, when given), :mod:`._engine`
+    layout otherwise."""
+    md = _engine.model_data(model)
+    if q.shape[0] >= _engine.BATCH_MIN:
+        return _batch.fk(_batch.batch_data(md), np.ascontiguousarray(q.T),
+                         pool if pool is not None else _batch.fresh)
+    return _engine.fk(md, q)
+
+
+def _public(st) -> Kinematics:
+    """Kinematics (batch-first, skeleton order) of an engine state."""
+    if isinstance(st, _batch.BState):
+        B = st.B
+        R = np.ascontiguousarray(st.R[:, :, _engine.POS].transpose(3, 2, 0, 1))
+        origin = np.ascontiguousarray(st.origin[:, _engine.POS].transpose(2, 1, 0))
+        com = np.ascontiguousarray(st.com[:, _engine.POS].transpose(2, 1, 0))
+        ax = st.AX.transpose(0, 2, 3, 1).reshape(_NSEG * 3, B, 3)[_batch.ROT_FLAT]
+        axis = np.ascontiguousarray(ax.transpose(1, 0, 2))
+    else:
+        B = st.B
+        R = _engine.seg_to_public(st.R)
+        origin = _engine.seg_to_public(st.origin)
+        com = _engine.seg_to_public(st.com)
+        axis = _engine.slots_to_dof(_engine.axes(st))
+    Rp = np.empty_like(R)
+    Rp[:, 0] = _E3
+    Rp[:, 1:] = R[:, _SKEL_PARENT[1:]]
+    return Kinematics(R=R, R_parent=Rp, origin=origin, com=com, rot_axis=axis,
+                      rot_point=origin[:, _ROT_SEG_SK], engine_state=st)
+
+
 def _fk(model: BodyModel, q: np.ndarray) -> Kinematics:
     """FK of a batch ``q`` (B, 29), no checks."""
-    B = q.shape[0]
-    ang = q[:, _ROT] * _ROT_SIGN                                  # (B, 26)
-    c, s = np.cos(ang), np.sin(ang)
-    E = np.empty((B, _NROT + 1, 9))
-    E[:] = _EBASE
-    E[:, _R26, _CP1] = c
-    E[:, _R26, _CP2] = c
-    E[:, _R26, _SP] = s
-    E[:, _R26, _MSP] = -s
-    Es = E.reshape(B, _NROT + 1, 3, 3)[:, _SLOT_ROT]            # (B, 13, slot, 3, 3)
-    E01 = Es[:, :, 0] @ Es[:, :, 1]
-    Rj = E01 @ Es[:, :, 2]                                        # joint rotations
-    Rall = np.empty((B, _NSEG + 1, 3, 3))
-    Rall[:, 0] = _E3
-    for lvl in _T.levels:
-        Rall[:, lvl + 1] = Rall[:, _PARENT1[lvl]] @ Rj[:, lvl]
-    R = Rall[:, 1:]
-    Rp = Rall[:, _PARENT1]
-    d = (Rp @ model.joint_offset[:, :, None])[..., 0]   # matmul: ~3x faster than einsum here
-    origin = q[:, None, 0:3] + _ANC_F @ d
-    com = origin + (R @ model.com[:, :, None])[..., 0]
-    # axis of slot j = R_parent (E_0 .. E_j) e_axis_j: a column of the partial products
-    P = np.stack([Es[:, :, 0], E01, Rj], axis=2).swapaxes(-1, -2)  # (B, 13, slot, col, row)
-    local = P[:, _ROT_SEG, _ROT_SLOT, _ROT_AXIS] * _ROT_SIGN[:, None]  # (B, 26, 3)
-    axis = np.einsum("bkij,bkj->bki", Rp[:, _ROT_SEG], local)
-    return Kinematics(R=R, R_parent=Rp, origin=origin, com=com, rot_axis=axis,
-                      rot_point=origin[:, _ROT_SEG])
+    return _public(engine_state(model, q))
+
+
+def _site_points(model: BodyModel, st, seg: np.ndarray, local: np.ndarray) -> np.ndarray:
+    """World points (B, n, 3) fixed in skeleton segments ``seg`` of an engine state."""
+    iseg = _engine.POS[seg]
+    if isinstance(st, _batch.BState):
+        loc = tuple(np.asarray(local, dtype=float)[:, j, None] for j in range(3))
+        p = _batch.local_points(st.R[:, :, iseg], loc)
+        p += st.origin[:, iseg]
+        return np.ascontiguousarray(p.transpose(2, 1, 0))
+    return np.ascontiguousarray(np.swapaxes(_engine.points(st, iseg, np.asarray(local)), 0, 1))
+
+
+def _contact_points(st) -> np.ndarray:
+    """Contact points (B, P, 3) of an engine state."""
+    if isinstance(st, _batch.BState):
+        return np.ascontiguousarray(st.cpos.transpose(2, 1, 0))
+    return np.ascontiguousarray(np.swapaxes(st.cpos, 0, 1))
 
 
 def check_q(q, name: str = "q") -> Tuple[np.ndarray, bool]:
@@ -179,14 +185,14 @@ def _points(kin: Kinematics, seg: np.ndarray, local: np.ndarray) -> np.ndarray:
 def joint_positions(model: BodyModel, q) -> np.ndarray:
     """Canonical joint positions (21, 3) or (B, 21, 3) for ``q`` (29,) or (B, 29)."""
     qb, single = check_q(q)
-    out = _points(_fk(model, qb), model.site_segment, model.site_local)
+    out = _site_points(model, engine_state(model, qb), model.site_segment, model.site_local)
     return out[0] if single else out
 
 
 def contact_positions(model: BodyModel, q) -> np.ndarray:
     """Contact point positions (P, 3) or (B, P, 3)."""
     qb, single = check_q(q)
-    out = _points(_fk(model, qb), model.contact_segment, model.contact_local)
+    out = _contact_points(engine_state(model, qb))
     return out[0] if single else out
 
 

@@ -18,10 +18,11 @@ from typing import Callable, Optional, Sequence, Union
 import numpy as np
 
 from ..errors import InvalidValueError, ShapeError, SolverError
-from .dynamics import Workspace, point_wrenches, spatial_state, _velocities
+from . import _batch, _engine
+from .dynamics import Workspace, _dynamic_state
 from .forces import ContactParams, SpringParams
 from .integrate import IntegrationStats, dopri5
-from .kinematics import _fk, _points, as_batch, cross
+from .kinematics import _contact_points, _site_points, as_batch, engine_state
 from .model import BodyModel
 
 NDOF = BodyModel.n_dof
@@ -29,23 +30,15 @@ NDOF = BodyModel.n_dof
 
 def _state_rhs(model: BodyModel, springs: SpringParams, contact: Optional[ContactParams],
                ws: Optional[Workspace] = None):
-    """``y' = f(t, y)`` for states ``y = [q, qd]`` (B, 58); ``ws`` keeps the last evaluation."""
-    cseg = model.contact_segment
-    ws = ws if ws is not None else Workspace(model)
+    """``y' = f(t, y)`` for states ``y = [q, qd]`` (B, 58): gravity, springs (Eq. 7), contact
+    (Eq. 8), no root forces.
 
-    def rhs(t: float, y: np.ndarray) -> np.ndarray:
-        q, qd = y[:, :NDOF], y[:, NDOF:]
-        ws.update(q, qd, checked=False)
-        tau = springs.torques(q, qd)
-        f_ext = None
-        if contact is not None:
-            pos = ws.contact_positions()
-            vel = ws.point_velocities(cseg, pos)
-            f_ext = point_wrenches(pos, contact.forces(pos, vel), cseg)
-        qdd = ws.forward_dynamics(tau, f_ext)
-        return np.concatenate([qd, qdd], axis=1)
-
-    return rhs
+    The returned callable (a :class:`core.physics._engine.RHS`) evaluates one state with the
+    single-state path of :mod:`._single`, a few with :mod:`._engine`, batches with
+    :mod:`._batch`; it keeps its last evaluation for the divergence checks.  ``ws`` is
+    accepted for backward compatibility and unused.
+    """
+    return _engine.RHS(model, springs, contact)
 
 
 def state_derivative(model: BodyModel, q, qd, springs: Optional[SpringParams] = None,
@@ -63,12 +56,12 @@ def state_derivative(model: BodyModel, q, qd, springs: Optional[SpringParams] = 
 def energy(model: BodyModel, q: np.ndarray, qd: np.ndarray,
            springs: Optional[SpringParams] = None) -> np.ndarray:
     """Kinetic + gravitational (+ spring) energy (B,) of (B, 29) states, J."""
-    kin = _fk(model, q)
-    w, vc = _velocities(model, kin, qd)
-    Ic = kin.R @ model.inertia @ np.swapaxes(kin.R, -1, -2)
-    e = 0.5 * np.sum(model.mass * np.sum(vc * vc, -1), -1) + 0.5 * np.sum(
-        w * (Ic @ w[..., None])[..., 0], axis=(-1, -2))
-    e = e - np.sum(model.mass * (kin.com @ model.gravity), axis=-1)
+    md = _engine.model_data(model)
+    st = _dynamic_state(model, engine_state(model, q), qd)
+    if isinstance(st, _batch.BState):
+        e = _batch.state_energy(_batch.batch_data(md), st)
+    else:
+        e = _engine.state_energy(md, st)
     if springs is not None:
         e = e + springs.potential(q)
     return e
@@ -116,8 +109,9 @@ class SimulationResult:
     def joint_positions(self) -> np.ndarray:
         """Canonical joint positions with global translation, (F, [B,] 21, 3), m."""
         _, q, _ = self._flat()
-        kin = _fk(self.model, q)
-        return self._shape(_points(kin, self.model.site_segment, self.model.site_local))
+        st = engine_state(self.model, q)
+        return self._shape(_site_points(self.model, st, self.model.site_segment,
+                                        self.model.site_local))
 
     def joint_torques(self) -> np.ndarray:
         """Spring torques of Eq. 7 on the 23 internal DOFs, (F, [B,] 23), N m."""
@@ -142,8 +136,7 @@ class SimulationResult:
     def contact_points(self) -> np.ndarray:
         """Contact point positions (F, [B,] P, 3)."""
         _, q, _ = self._flat()
-        kin = _fk(self.model, q)
-        return self._shape(_points(kin, self.model.contact_segment, self.model.contact_local))
+        return self._shape(_contact_points(engine_state(self.model, q)))
 
     def contact_forces(self) -> np.ndarray:
         """Ground reaction force on every contact point (F, [B,] P, 3), N."""
@@ -151,12 +144,10 @@ class SimulationResult:
         P = self.model.n_contacts
         if self.contact is None:
             return self._shape(np.zeros((q.shape[0], P, 3)))
-        kin = _fk(self.model, q)
-        sp = spatial_state(self.model, kin, qd)
+        ws = Workspace(self.model).update(q, qd, checked=False)
         cseg = self.model.contact_segment
-        pos = _points(kin, cseg, self.model.contact_local)
-        Vc = sp.V[:, cseg]
-        vel = Vc[..., 3:] + cross(Vc[..., :3], pos)
+        pos = ws.contact_positions()
+        vel = ws.point_velocities(cseg, pos)
         B = q.shape[0] // F
         c = self.contact
         if max(c.kappa_v.size, c.d_v.size, c.d_h.size) > 1:
@@ -212,7 +203,7 @@ def _as_springs(springs) -> list:
 def simulate(model: BodyModel, q0, qd0, t_eval, springs: Union[None, SpringParams,
              Sequence[SpringParams]] = None, contact: Optional[ContactParams] = None, *,
              phase_times: Sequence[float] = (), t0: Optional[float] = None,
-             rtol: float = 1e-5, atol: float = 1e-7, max_step: float = np.inf,
+             rtol: float = 1e-4, atol: float = 1e-6, max_step: float = np.inf,
              min_step: float = 1e-10,
              max_velocity: float = 200.0, max_energy_gain: Optional[float] = None,
              max_penetration: float = 0.05, check_every: int = 5,
@@ -237,7 +228,13 @@ def simulate(model: BodyModel, q0, qd0, t_eval, springs: Union[None, SpringParam
         Start time (default ``t_eval[0]``).
     rtol, atol, max_step, min_step : float
         Integrator settings (:func:`core.physics.integrate.dopri5`); a step below
-        ``min_step`` raises :class:`SolverError` (stiff or singular dynamics).
+        ``min_step`` raises :class:`SolverError` (stiff or singular dynamics).  The default
+        1e-4 / 1e-6 (the fitting and pipeline settings) is well inside 1 mm: on 1 s of
+        walking with 8 contact points (``benchmarks/bench_physics.py``), against a 1e-9
+        reference, the joint positions differ by at most 0.02 mm and the vertical GRF by
+        1.3 N (of 1.8 kN peaks) with 497 steps; 1e-5 / 1e-7 gives 0.01 mm with 713 steps,
+        1e-3 / 1e-5 0.17 mm with 395 steps.  Below ~400 steps per second the step is limited
+        by the stability of the stiff contact, not by accuracy.
     max_velocity, max_energy_gain, max_penetration : float
         Divergence thresholds: rad/s or m/s; J (default: body weight x 1 m + 10 % of the
         initial energy + 1 J, per phase); m.
@@ -286,19 +283,19 @@ def simulate(model: BodyModel, q0, qd0, t_eval, springs: Union[None, SpringParam
     stats = IntegrationStats()
     bounds = [start] + list(pt) + [float(te[-1])]
     frame_of = lambda t: int(np.clip(np.searchsorted(te, t), 0, te.size - 1))  # noqa: E731
-    cseg, cloc = model.contact_segment, model.contact_local
     done = 0
     for ph, sp in enumerate(sets):
         ta, tb = bounds[ph], bounds[ph + 1]
         sel = (te >= ta) & ((te < tb) if ph < len(sets) - 1 else (te <= tb))
         sel[:done] = False
         times = np.concatenate([te[sel], [tb]])
-        e0 = energy(model, y[:, :NDOF], y[:, NDOF:], sp)
+        rhs = _state_rhs(model, sp, contact)
+        e0 = rhs.energy(y)
         gain = (weight_metre + 0.1 * np.abs(e0) + 1.0 if max_energy_gain is None
                 else np.full(B, float(max_energy_gain)))
         counter = [0]
 
-        def check(t, yy, sp=sp, e0=e0, gain=gain):
+        def check(t, yy, e0=e0, gain=gain, rhs=rhs):
             if not np.isfinite(yy).all():
                 b = int(np.argmax(~np.isfinite(yy).all(axis=1)))
                 raise SolverError(f"simulation diverged at t = {t:.4f} s (batch member {b}): "
@@ -313,15 +310,15 @@ def simulate(model: BodyModel, q0, qd0, t_eval, springs: Union[None, SpringParam
             counter[0] += 1
             if counter[0] % check_every:
                 return
-            q, qd = yy[:, :NDOF], yy[:, NDOF:]
-            de = energy(model, q, qd, sp) - e0
+            # the last right-hand side evaluation (FSAL) was at this accepted state: reuse it
+            de = rhs.energy(yy) - e0
             if np.any(de > gain):
                 b = int(np.argmax(de))
                 raise SolverError(f"simulation diverged at t = {t:.4f} s (batch member {b}): "
                                   f"energy grew by {de[b]:.3g} J (limit {gain[b]:.3g} J)",
                                   frame=frame_of(t))
             if contact is not None:
-                z = _points(_fk(model, q), cseg, cloc)[..., 2]
+                z = rhs.contact_heights(yy)
                 depth = contact.floor_height - z.min(axis=1)
                 if np.any(depth > max_penetration):
                     b = int(np.argmax(depth))
@@ -329,8 +326,6 @@ def simulate(model: BodyModel, q0, qd0, t_eval, springs: Union[None, SpringParam
                     raise SolverError(f"simulation diverged at t = {t:.4f} s (batch member {b})"
                                       f": contact point {c} is {depth[b]:.3f} m below the "
                                       "floor (fell through it)", frame=frame_of(t))
-
-        rhs = _state_rhs(model, sp, contact)
 
         def prog(frac, msg, ta=ta, tb=tb):
             if progress is not None:
