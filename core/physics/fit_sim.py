@@ -1,0 +1,186 @@
+"""Batched forward simulation for fitting: divergence masks members instead of raising.
+
+:func:`core.physics.simulate` stops a whole batch with :class:`core.errors.SolverError` as soon as
+one member diverges.  During fitting a batch is one finite-difference Jacobian (the base point
+plus one perturbation per parameter) or a trial point of the optimiser, and a diverging member
+is information ("this direction is bad"), not a failure.  :func:`simulate_batch` is a thin
+wrapper over the same public pieces -- :func:`core.physics.integrate.dopri5`,
+:class:`core.physics.dynamics.Workspace`, :class:`SpringParams`, :class:`ContactParams`,
+:func:`core.physics.dynamics.point_wrenches` -- with the same right-hand side as
+:func:`core.physics.simulate` (springs, Eq. 7; contact, Eq. 8; ABA forward dynamics), but it
+*freezes* a member (zero derivative from then on) when its derivative becomes non-finite
+(at any stage) or, after an accepted step, a generalised velocity exceeds ``max_velocity`` or a
+contact point is more than ``max_penetration`` below the floor or the pelvis pitches beyond
+``max_tilt`` (fallen; also the gimbal lock of the root angles), and reports which members died
+and when.  When the integrator's step size collapses (:class:`core.errors.SolverError`), the
+member it names is frozen from the start of that phase and the phase is integrated again.
+
+All members share one step size (the integrator's batching), so a finite-difference batch sees
+one common discretisation and its differences are smooth in the parameters.
+"""
+from __future__ import annotations
+
+import re
+from dataclasses import dataclass
+from typing import Callable, Optional, Sequence
+
+import numpy as np
+
+from ..errors import ShapeError, SolverError
+from .dynamics import Workspace, point_wrenches
+from .forces import ContactParams, SpringParams
+from .integrate import IntegrationStats, dopri5
+from .model import BodyModel
+
+NDOF = BodyModel.n_dof
+
+
+@dataclass
+class BatchSimulation:
+    """Output of :func:`simulate_batch`.
+
+    Attributes
+    ----------
+    t : ndarray (n,)
+        Output times, s.
+    q, qd : ndarray (n, B, 29)
+        States at the output times (frozen after a member died).
+    alive : ndarray (B,) of bool
+        False for members that diverged.
+    died_at : ndarray (B,)
+        Time a member was frozen (inf for members alive at the end), s.
+    stats : IntegrationStats
+    """
+
+    t: np.ndarray
+    q: np.ndarray
+    qd: np.ndarray
+    alive: np.ndarray
+    died_at: np.ndarray
+    stats: IntegrationStats
+
+
+def _rhs(model: BodyModel, springs: SpringParams, contact: Optional[ContactParams],
+         dead: np.ndarray, died_at: np.ndarray):
+    ws = Workspace(model)
+    cseg = model.contact_segment
+
+    def rhs(t: float, y: np.ndarray) -> np.ndarray:
+        fin = np.isfinite(y).all(axis=1)
+        if not fin.all():
+            y = np.where(fin[:, None], y, 0.0)
+        q, qd = y[:, :NDOF], y[:, NDOF:]
+        ws.update(q, qd, checked=False)
+        tau = springs.torques(q, qd)
+        f_ext = None
+        if contact is not None:
+            pos = ws.contact_positions()
+            vel = ws.point_velocities(cseg, pos)
+            f_ext = point_wrenches(pos, contact.forces(pos, vel), cseg)
+        with np.errstate(all="ignore"):
+            qdd = ws.forward_dynamics(tau, f_ext)
+        out = np.concatenate([qd, qdd], axis=1)
+        # a non-finite derivative (even at a trial stage) means the member has diverged
+        new = ~(np.isfinite(out).all(axis=1) & fin) & ~dead
+        if new.any():
+            died_at[new] = t
+            dead[new] = True
+        out[dead] = 0.0
+        return out
+
+    return rhs
+
+
+def _checker(model: BodyModel, contact: Optional[ContactParams], dead: np.ndarray,
+             died_at: np.ndarray, max_velocity: float, max_penetration: float,
+             max_tilt: float):
+    """Divergence tests on accepted steps only (trial stages of rejected steps may be wild)."""
+    cseg, cloc = model.contact_segment, model.contact_local
+    ws = Workspace(model)
+
+    def check(t: float, y: np.ndarray) -> None:
+        bad = ~np.isfinite(y).all(axis=1) | (np.abs(y[:, NDOF:]).max(axis=1) > max_velocity)
+        bad |= np.abs(y[:, 4]) > max_tilt                 # pelvis pitched flat: fallen
+        if contact is not None:
+            ws.update(np.where(np.isfinite(y[:, :NDOF]), y[:, :NDOF], 0.0), checked=False)
+            z = ws.points(cseg, cloc)[..., 2]
+            bad |= (contact.floor_height - z.min(axis=1)) > max_penetration
+        new = bad & ~dead
+        if new.any():
+            died_at[new] = t
+            dead[new] = True
+
+    return check
+
+
+def simulate_batch(model: BodyModel, y0: np.ndarray, t_eval: np.ndarray,
+                   springs: Sequence[SpringParams], contact: Optional[ContactParams], *,
+                   phase_times: Sequence[float] = (), t0: Optional[float] = None,
+                   rtol: float = 1e-4, atol: float = 1e-6, max_step: float = np.inf,
+                   min_step: float = 1e-9, max_velocity: float = 200.0,
+                   max_penetration: float = 0.05, max_tilt: float = 1.3,
+                   stats: Optional[IntegrationStats] = None,
+                   should_cancel: Optional[Callable[[], bool]] = None) -> BatchSimulation:
+    """Simulate a batch of states ``y0 = [q, qd]`` (B, 58) to the times ``t_eval``.
+
+    ``springs`` holds one (batched or shared) :class:`SpringParams` per phase, switching at
+    ``phase_times`` (a boundary time belongs to the later phase, as in
+    :func:`core.physics.simulate`).  Members that diverge are frozen (see the module
+    docstring); the integrator's own failures (step below ``min_step``) still raise
+    :class:`core.errors.SolverError`.
+    """
+    y = np.array(y0, dtype=float)
+    if y.ndim != 2 or y.shape[1] != 2 * NDOF:
+        raise ShapeError(f"y0 must have shape (B, {2 * NDOF}), got {y.shape}")
+    te = np.asarray(t_eval, dtype=float)
+    if te.ndim != 1 or te.size == 0:
+        raise ShapeError(f"t_eval must be a non-empty 1-D array, got shape {te.shape}")
+    sets = list(springs)
+    pt = np.asarray(phase_times, dtype=float).reshape(-1)
+    if len(sets) != pt.size + 1:
+        raise ShapeError(f"{len(sets)} spring sets for {pt.size + 1} phases")
+    B = y.shape[0]
+    start = float(te[0] if t0 is None else t0)
+    dead = np.zeros(B, bool)
+    died_at = np.full(B, np.inf)
+    st = stats if stats is not None else IntegrationStats()
+    out = np.empty((te.size, B, 2 * NDOF))
+    bounds = [start] + list(pt) + [float(te[-1])]
+    done = 0
+    for ph, sp in enumerate(sets):
+        ta, tb = bounds[ph], bounds[ph + 1]
+        sel = (te >= ta) & ((te < tb) if ph < len(sets) - 1 else (te <= tb))
+        sel[:done] = False
+        n = int(sel.sum())
+        if tb <= ta:
+            out[done:done + n] = y
+            done += n
+            continue
+        times = np.concatenate([te[sel], [tb]])
+        for attempt in range(B + 1):
+            dead_in, died_in = dead.copy(), died_at.copy()
+            rhs = _rhs(model, sp, contact, dead, died_at)
+            check = _checker(model, contact, dead, died_at, max_velocity, max_penetration,
+                             max_tilt)
+            try:
+                Y = dopri5(rhs, ta, y, times, rtol=rtol, atol=atol, max_step=max_step,
+                           min_step=min_step, stats=st, should_cancel=should_cancel,
+                           check=check)
+                break
+            except SolverError as exc:
+                # the step size collapsed: freeze the member the integrator names (or, when it
+                # names none, every member still alive) from the start of this phase and redo
+                # the phase -- the other members' results must not depend on it
+                m = re.search(r"batch member (\d+)", str(exc))
+                dead[:], died_at[:] = dead_in, died_in
+                culprit = [int(m.group(1))] if m else list(np.flatnonzero(~dead))
+                if all(dead[c] for c in culprit) or attempt == B:
+                    raise
+                for c in culprit:
+                    dead[c], died_at[c] = True, ta
+        out[done:done + n] = Y[:-1]
+        done += n
+        y = Y[-1]
+    out = np.where(np.isfinite(out), out, 0.0)
+    return BatchSimulation(t=te.copy(), q=out[..., :NDOF], qd=out[..., NDOF:], alive=~dead,
+                           died_at=died_at, stats=st)
