@@ -19,29 +19,36 @@ model's own on-the-ground indicator).  Paper weights (w0, w1, w2): (1, 1e-2, 1e-
 How it is made tractable (everything here is training-time code; scipy is imported lazily)
 ------------------------------------------------------------------------------------------
 1. **Target**: IK of the motion (or the given q), root angles unwrapped, optionally low-passed
-   (4th-order zero-lag Butterworth, ``cutoff_hz``), ``qd`` and ``qdd`` by central differences.
+   (4th-order zero-lag Butterworth, ``cutoff_hz``), ``qd`` and ``qdd`` by central differences;
+   floor at a low quantile of the lowest contact point (:func:`estimate_floor`).
 2. **Linear initialisation from inverse dynamics**: RNEA of the target gives the generalised
    forces; the 6 root components must come from the ground, so per frame the contact-point
    forces are the bounded least-squares solution of ``J_c,root^T F = tau_root`` over the points
    near the floor (``F_z >= 0``, small ridge); the internal torques are then
    ``tau_int = ID - J_c^T F``.  ``tau_int = -kappa q + (kappa q_rest) - d qd`` is linear in
    (kappa, kappa q_rest, d) per DOF and phase: a 3-unknown bounded least squares
-   (kappa, d >= 0, ``scipy.optimize.lsq_linear``).  On a motion produced by the model itself this
-   recovers the springs exactly (test).
-3. **Sequential phase-by-phase single shooting** ("shorten horizons"): phase 0 fits
-   (q0, qdot0, springs_0, contact) on phase 0's frames; phase k > 0 fits springs_k on its frames,
-   starting from the *simulated* end state of phase k - 1 (no state reset: the concatenated
-   motion is one continuous simulation, as the paper requires).  Then a full-horizon polish over
-   all of Theta (``polish_iterations`` SQP iterations).
-4. **SQP**: ``scipy.optimize.minimize(method="trust-constr")`` (trust-region SQP / interior
-   point for the bounds) with the Gauss-Newton Hessian ``2 J^T J`` of the residual vector, or
-   ``method="slsqp"`` (SLSQP, BFGS Hessian).  Bounds: kappa, d, d_v, d_h >= 0 (and generous upper
-   bounds that keep the ODE non-stiff, :data:`UPPER`).
-5. **Finite-difference Jacobians as one batched simulation**: the base point and one
+   (kappa, d >= 0, ``scipy.optimize.lsq_linear``, :func:`springs_from_torques`).  On a motion
+   produced by the model itself this recovers the springs exactly (test).
+3. **Bounds**: kappa, d, d_v, d_h >= 0, kappa_v >= :data:`KAPPA_V_MIN`, and upper bounds per
+   DOF relative to its inertia (:func:`spring_caps`) that keep the explicit DP5 affordable.
+4. **Sequential phase-by-phase single shooting, no state resets** ("shorten horizons"): phase 0
+   fits (q0, qdot0, springs_0); phase k > 0 fits springs_k starting from the *simulated* end
+   state of phase k - 1, so the concatenated motion is one continuous simulation (as the paper
+   requires).  Each stage grows its horizon (0.1 s, doubling, ``grow_iterations`` per step) and
+   also tracks ``lookahead_s`` of the next phase (next springs fixed), so that it does not end
+   in a state the next phase cannot recover from; the jerk across the boundary into the stage
+   is in its objective.  The per-motion contact parameters are then fitted on the full
+   horizon (``polish="contact"``; ``"all"`` polishes all of Theta).
+5. **SQP**: default ``method="gauss-newton"``: bound-constrained Gauss-Newton with
+   Levenberg-Marquardt damping (each QP subproblem solved by ``scipy.optimize.lsq_linear``, three
+   damping values tried in one batched simulation); ``"trust-constr"`` (scipy's trust-region
+   SQP / interior point, Gauss-Newton Hessian ``2 J^T J``) and ``"slsqp"`` (scipy's SLSQP, BFGS
+   Hessian) are available and measured to need several times more simulations here.
+6. **Finite-difference Jacobians as one batched simulation**: the base point and one
    perturbation per parameter are the members of one batch; the members share the integrator's
    steps, so the differences see one common discretisation.  Diverging members are frozen, not
-   fatal (:func:`core.physics.fit_sim.simulate_batch`).
-6. **Several starts** (``n_starts``): the ID initialisation, then seeded log-normal perturbations
+   fatal (:func:`core.physics.fit_sim.simulate_batch`), and penalised (:data:`DEAD_PENALTY`).
+7. **Several starts** (``n_starts``): the ID initialisation, then seeded log-normal perturbations
    of it; the best final objective wins.
 """
 from __future__ import annotations
@@ -77,6 +84,9 @@ PAPER_WEIGHTS: Dict[str, Tuple[float, float, float]] = {
 }
 #: Upper bounds of the fitted parameters (keep the dynamics non-stiff for the explicit DP5).
 UPPER = {"kappa": 3000.0, "damping": 100.0, "kappa_v": 3.0e5, "d_v": 5.0e3, "d_h": 2.0e4}
+#: Per-DOF caps relative to the DOF's inertia (see :func:`spring_caps`), 1/s^2 and 1/s.
+KAPPA_PER_INERTIA = 2.0e5
+DAMPING_PER_INERTIA = 1.0e3
 #: Lower bound of the contact stiffness (a softer floor lets the body sink through it).
 KAPPA_V_MIN = 5.0e3
 #: Objective added for a simulation that diverged (scaled by 0.5 + the lost horizon fraction).
@@ -433,13 +443,27 @@ def inverse_dynamics_torques(model: BodyModel, q: np.ndarray, qd: np.ndarray, qd
     return (tau - gen)[:, 6:], forces, (tau - gen)[:, :6]
 
 
-def springs_from_torques(q: np.ndarray, qd: np.ndarray, tau: np.ndarray, table: PhaseTable
+def springs_from_torques(q: np.ndarray, qd: np.ndarray, tau: np.ndarray, table: PhaseTable,
+                         *, ridge_angle: float = 2e-3, ridge_velocity: float = 2e-2,
+                         max_rest_offset: float = 1.0,
+                         caps: Optional[Tuple[np.ndarray, np.ndarray]] = None
                          ) -> Tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Least-squares spring parameters per phase from torques (the ID initialisation).
 
     Per phase p and internal DOF j, ``tau_j = -kappa q_j + b - d qd_j`` is linear in
     ``(kappa, b = kappa q_rest, d)``; it is solved with ``kappa, d >= 0`` (bounded least
     squares).  ``q_rest = b / kappa`` (the phase's mean angle when kappa = 0).
+
+    A joint that hardly moves in a phase leaves kappa undetermined (any stiffness with the
+    matching rest angle explains a constant torque) and the bare least squares then picks the
+    upper bound, a needlessly stiff ODE.  A ridge ``n (ridge_angle kappa)^2 + n (ridge_velocity
+    d)^2`` (n frames) shrinks kappa and d where the angle varies by less than about
+    ``ridge_angle`` rad (the velocity by less than ``ridge_velocity`` rad/s) and changes them by
+    a relative ``(ridge_angle / std q)^2`` otherwise (1e-4 for 0.2 rad); zero ridges give the
+    exact least squares.  The torque at the phase's mean angle, ``c = kappa (q_rest - mean)``,
+    is kept by raising kappa to at least ``|c| / max_rest_offset`` (rest angles within
+    ``max_rest_offset`` rad of the mean).  ``caps`` = (kappa_max, d_max) per DOF (default
+    :data:`UPPER`; :func:`fit_motion` uses :func:`spring_caps`).
 
     Parameters
     ----------
@@ -463,21 +487,30 @@ def springs_from_torques(q: np.ndarray, qd: np.ndarray, tau: np.ndarray, table: 
     table = check_phase_table(table, q.shape[0])
     P = table.n_phases
     kappa, rest, damp = (np.zeros((P, NINT)) for _ in range(3))
+    kmax, dmax = (np.broadcast_to(c, (NINT,)) for c in
+                  (caps if caps is not None else (UPPER["kappa"], UPPER["damping"])))
     lo = np.array([0.0, -np.inf, 0.0])
-    hi = np.array([UPPER["kappa"], np.inf, UPPER["damping"]])
     for p, sl in enumerate(table.slices()):
         for j in range(NINT):
+            hi = np.array([kmax[j], np.inf, dmax[j]])
             qj, qdj, tj = q[sl, j], qd[sl, j], tau[sl, j]
             # centre and scale the columns for conditioning (exact reparametrisation)
             mq, sq = qj.mean(), max(qj.std(), 1e-6)
             sd = max(np.abs(qdj).max(), 1e-6)
             A = np.column_stack([-(qj - mq) / sq, np.ones_like(qj), -qdj / sd])
+            n = len(qj)
+            A = np.vstack([A, [np.sqrt(n) * ridge_angle / sq, 0, 0],
+                           [0, 0, np.sqrt(n) * ridge_velocity / sd]])
             # x = [kappa sq, b - kappa mq, d sd]
-            res = lsq_linear(A, tj, bounds=(lo * [sq, 1, sd], hi * [sq, 1, sd]), method="bvls",
+            res = lsq_linear(A, np.concatenate([tj, [0.0, 0.0]]),
+                             bounds=(lo * [sq, 1, sd], hi * [sq, 1, sd]), method="bvls",
                              tol=1e-12)
             k, c, d = res.x[0] / sq, res.x[1], res.x[2] / sd
+            # the torque at the mean angle, c, needs kappa (q_rest - mean) = c: keep the rest
+            # angle within max_rest_offset of the mean (a weak spring far from its rest angle)
+            k = min(max(k, abs(c) / max_rest_offset), kmax[j])
             kappa[p, j], damp[p, j] = k, d
-            rest[p, j] = mq + c / k if k > 1e-9 else mq
+            rest[p, j] = mq + c / k if k > 0 else mq
     return kappa, rest, damp
 
 
@@ -586,6 +619,7 @@ class _Problem:
         self.labels = table.labels()
         self.n_sims = 0
         self.n_batches = 0
+        self.caps: Optional[Tuple[np.ndarray, np.ndarray]] = None
 
     def _cancel(self):
         if self.should_cancel is not None and self.should_cancel():
@@ -672,12 +706,28 @@ def _scales(x: np.ndarray, L: dict) -> np.ndarray:
     return s
 
 
-def _bounds(L: dict) -> Tuple[np.ndarray, np.ndarray]:
+def spring_caps(model: BodyModel, q: np.ndarray) -> Tuple[np.ndarray, np.ndarray]:
+    """Upper bounds (23,) of stiffness and damping per internal DOF that keep the explicit
+    integration affordable: ``kappa <= 2e5 I_j`` (natural frequency <= 450 rad/s) and
+    ``d <= 1e3 I_j`` (decay rate <= 1000 /s), with ``I_j`` the DOF's diagonal mass-matrix entry
+    at ``q`` (29,), capped by :data:`UPPER`.  For the foot (I ~ 0.005 kg m^2) that is 1000 N m/rad
+    and 5 N m s/rad: a damping of 80 there (what a least-squares fit may pick for a joint that
+    barely moves) forces 0.2 ms steps on DP5.
+    """
+    from .tmt import mass_matrix
+    I = np.diag(np.asarray(mass_matrix(model, np.asarray(q, dtype=float)[None]))[0])[6:]
+    return (np.minimum(UPPER["kappa"], KAPPA_PER_INERTIA * I),
+            np.minimum(UPPER["damping"], DAMPING_PER_INERTIA * I))
+
+
+def _bounds(L: dict, caps: Optional[Tuple[np.ndarray, np.ndarray]] = None
+            ) -> Tuple[np.ndarray, np.ndarray]:
     n = L["n"]
     lo, hi = np.full(n, -np.inf), np.full(n, np.inf)
+    kmax, dmax = caps if caps is not None else (UPPER["kappa"], UPPER["damping"])
     for a, _, c in L["phases"]:
-        lo[a], hi[a] = 0.0, UPPER["kappa"]
-        lo[c], hi[c] = 0.0, UPPER["damping"]
+        lo[a], hi[a] = 0.0, kmax
+        lo[c], hi[c] = 0.0, dmax
     lo[-3:] = [KAPPA_V_MIN, 0.0, 0.0]
     hi[-3:] = [UPPER["kappa_v"], UPPER["d_v"], UPPER["d_h"]]
     return lo, hi
@@ -689,7 +739,7 @@ def _optimize_stage(prob: _Problem, theta: np.ndarray, active: np.ndarray, f0: i
     """SQP on the ``active`` entries of ``theta`` over frames f0 .. f_end - 1; returns
     (theta, objective before, objective after)."""
     from scipy.optimize import Bounds, minimize
-    lo_all, hi_all = _bounds(prob.L)
+    lo_all, hi_all = _bounds(prob.L, prob.caps)
     s = scale[active]
     lo, hi = lo_all[active] / s, hi_all[active] / s
     x0 = np.clip(theta[active] / s, lo, hi)
@@ -810,7 +860,8 @@ def _gauss_newton(prob: _Problem, full_of, jacobian, x0, f_start, lo, hi, maxite
     return x, f
 
 
-def _perturbed_start(theta: np.ndarray, L: dict, rng: np.random.Generator) -> np.ndarray:
+def _perturbed_start(theta: np.ndarray, L: dict, rng: np.random.Generator,
+                     caps=None) -> np.ndarray:
     v = theta.copy()
     for a, _, c in L["phases"]:
         v[a] = v[a] * np.exp(rng.normal(0.0, 0.3, NINT)) + rng.uniform(0, 20, NINT)
@@ -818,7 +869,7 @@ def _perturbed_start(theta: np.ndarray, L: dict, rng: np.random.Generator) -> np
     v[-3] = np.exp(rng.uniform(np.log(2e4), np.log(1.2e5)))
     v[-2] = np.exp(rng.uniform(np.log(2e2), np.log(2e3)))
     v[-1] = np.exp(rng.uniform(np.log(5e2), np.log(8e3)))
-    lo, hi = _bounds(L)
+    lo, hi = _bounds(L, caps)
     return np.clip(v, lo, hi)
 
 
@@ -918,17 +969,19 @@ def fit_motion(model: BodyModel, target_q: Union[np.ndarray, Motion3D], fps: Opt
             progress(float(min(1.0, max(0.0, frac))), msg)
 
     # ---- initialisation -------------------------------------------------------------------
+    caps = spring_caps(model, q_t[0])
     if theta0 is not None:
         check_theta(theta0, category, P)
         init = theta0.to_vector()
     else:
         report(0.0, "inverse dynamics initialisation")
         tau_int, _, _ = inverse_dynamics_torques(model, q_t, qd_t, qdd_t, floor)
-        kap, rest, damp = springs_from_torques(q_t, qd_t, tau_int, table)
+        kap, rest, damp = springs_from_torques(q_t, qd_t, tau_int, table, caps=caps)
         init = Theta(q_t[0], qd_t[0], kap, rest, damp, *CONTACT_INIT,
                      category=category).to_vector()
     prob = _Problem(model, q_t, qd_t, fps, table, w, floor, rtol, atol, should_cancel,
                     max_step)
+    prob.caps = caps
     rng = np.random.default_rng(seed)
     history: List[dict] = []
     n_stages = P + (1 if polish_iterations > 0 else 0)
@@ -939,7 +992,7 @@ def fit_motion(model: BodyModel, target_q: Union[np.ndarray, Motion3D], fps: Opt
     look = max(0, int(round(lookahead_s * fps)))
     grow0 = max(3, int(round(0.1 * fps)))
     for s in range(int(n_starts)):
-        theta = init.copy() if s == 0 else _perturbed_start(init, L, rng)
+        theta = init.copy() if s == 0 else _perturbed_start(init, L, rng, caps)
         scale = _scales(theta, L)
         f_init = prob.full(theta)
         if s == 0:

@@ -27,10 +27,11 @@ from typing import Callable, Optional, Sequence
 import numpy as np
 
 from ..errors import ShapeError, SolverError
-from .dynamics import Workspace, point_wrenches
+from .dynamics import Workspace
 from .forces import ContactParams, SpringParams
 from .integrate import IntegrationStats, dopri5
 from .model import BodyModel
+from .simulate import _state_rhs
 
 NDOF = BodyModel.n_dof
 
@@ -62,24 +63,16 @@ class BatchSimulation:
 
 def _rhs(model: BodyModel, springs: SpringParams, contact: Optional[ContactParams],
          dead: np.ndarray, died_at: np.ndarray):
-    ws = Workspace(model)
-    cseg = model.contact_segment
+    """The right-hand side :func:`core.physics.simulate` integrates (its ``_state_rhs``:
+    springs, contact, gravity), with frozen members."""
+    core_rhs = _state_rhs(model, springs, contact)
 
     def rhs(t: float, y: np.ndarray) -> np.ndarray:
         fin = np.isfinite(y).all(axis=1)
         if not fin.all():
             y = np.where(fin[:, None], y, 0.0)
-        q, qd = y[:, :NDOF], y[:, NDOF:]
-        ws.update(q, qd, checked=False)
-        tau = springs.torques(q, qd)
-        f_ext = None
-        if contact is not None:
-            pos = ws.contact_positions()
-            vel = ws.point_velocities(cseg, pos)
-            f_ext = point_wrenches(pos, contact.forces(pos, vel), cseg)
         with np.errstate(all="ignore"):
-            qdd = ws.forward_dynamics(tau, f_ext)
-        out = np.concatenate([qd, qdd], axis=1)
+            out = np.array(core_rhs(t, y), dtype=float)
         # a non-finite derivative (even at a trial stage) means the member has diverged
         new = ~(np.isfinite(out).all(axis=1) & fin) & ~dead
         if new.any():
@@ -97,11 +90,13 @@ def _checker(model: BodyModel, contact: Optional[ContactParams], dead: np.ndarra
     """Divergence tests on accepted steps only (trial stages of rejected steps may be wild)."""
     cseg, cloc = model.contact_segment, model.contact_local
     ws = Workspace(model)
+    count = [0]
 
     def check(t: float, y: np.ndarray) -> None:
         bad = ~np.isfinite(y).all(axis=1) | (np.abs(y[:, NDOF:]).max(axis=1) > max_velocity)
         bad |= np.abs(y[:, 4]) > max_tilt                 # pelvis pitched flat: fallen
-        if contact is not None:
+        count[0] += 1
+        if contact is not None and count[0] % 5 == 0:     # as simulate's check_every
             ws.update(np.where(np.isfinite(y[:, :NDOF]), y[:, :NDOF], 0.0), checked=False)
             z = ws.points(cseg, cloc)[..., 2]
             bad |= (contact.floor_height - z.min(axis=1)) > max_penetration

@@ -156,12 +156,17 @@ def test_linear_initialisation_recovers_springs_exactly_from_the_model_itself(ze
     np.testing.assert_allclose(root, 0.0, atol=1e-7)       # RNEA == ABA to rounding
     assert not forces.any()
     np.testing.assert_allclose(tau_int, sim.joint_torques(), rtol=1e-7, atol=1e-7)
-    kappa, rest, damp = springs_from_torques(sim.q, sim.qd, tau_int, table)
+    kappa, rest, damp = springs_from_torques(sim.q, sim.qd, tau_int, table, ridge_angle=0,
+                                             ridge_velocity=0)
     for p, sp in enumerate(springs):
         # exact data, 3 unknowns per DOF from 15 frames: recovered to solver precision
         np.testing.assert_allclose(kappa[p], sp.kappa, rtol=1e-5)
         np.testing.assert_allclose(damp[p], sp.damping, rtol=1e-4, atol=1e-4)
         np.testing.assert_allclose(rest[p], sp.q_rest, atol=1e-5)
+    # the default ridge (against unidentifiable stiffness) moves them by about its documented
+    # relative amount, (2e-3 rad / std q)^2: at most ~1 % for the least-moving DOF here
+    k2, _, _ = springs_from_torques(sim.q, sim.qd, tau_int, table)
+    np.testing.assert_allclose(k2, kappa, rtol=2e-2)
 
 
 def test_linear_initialisation_with_ground_contact(model):
@@ -178,7 +183,8 @@ def test_linear_initialisation_with_ground_contact(model):
     W = point_wrenches(sim.contact_points(), cf, model.contact_segment)
     tau = inverse_dynamics(model, sim.q, sim.qd, qdd, f_ext=W)
     np.testing.assert_allclose(tau[:, :6], 0.0, atol=1e-6)  # no root forces in the model
-    kappa, rest, damp = springs_from_torques(sim.q, sim.qd, tau[:, 6:], table)
+    kappa, rest, damp = springs_from_torques(sim.q, sim.qd, tau[:, 6:], table, ridge_angle=0,
+                                             ridge_velocity=0)
     np.testing.assert_allclose(kappa[0], springs[0].kappa, rtol=1e-4)
     np.testing.assert_allclose(damp[0], springs[0].damping, rtol=1e-3, atol=1e-3)
     # the contact estimate balances the root: residual small against body weight (736 N)
@@ -198,11 +204,20 @@ def contact_min(model, q):
 def test_springs_from_torques_bounds_and_shapes():
     F = 20
     rng = np.random.default_rng(0)
-    q, qd = rng.normal(0, 0.2, (F, NI)), rng.normal(0, 1, (F, NI))
-    tau = 40.0 * q - 3.0 * qd        # a *negative* stiffness and damping: clipped at 0
+    ph = 2 * np.pi * np.arange(F) / F
+    q = 0.2 * np.sin(ph)[:, None] * np.ones(NI)       # q and qd orthogonal, zero mean
+    qd = np.cos(ph)[:, None] * np.ones(NI)
+    tau = 40.0 * q + 3.0 * qd        # a *negative* stiffness and damping: clipped at 0
     kap, rest, damp = springs_from_torques(q, qd, tau, PhaseTable([0, F], 60.0))
     assert np.all(kap >= 0) and np.all(damp >= 0)
+    np.testing.assert_allclose(damp, 0.0, atol=1e-9)
     np.testing.assert_allclose(kap, 0.0, atol=1e-9)
+    # a joint that does not move: the ridge keeps kappa small instead of at the upper bound
+    qc = np.full((F, NI), 0.3) + 1e-5 * rng.normal(size=(F, NI))
+    kap, rest, _ = springs_from_torques(qc, 0 * qd, np.full((F, NI), 12.0),
+                                        PhaseTable([0, F], 60.0))
+    assert kap.max() < 13.0          # |c| / max_rest_offset = 12 N m/rad, not 3000
+    np.testing.assert_allclose(-kap * (qc.mean(0) - rest), 12.0, rtol=1e-3)  # torque kept
     with pytest.raises(ShapeError):
         springs_from_torques(q, qd, tau[:, :5], PhaseTable([0, F], 60.0))
     with pytest.raises(InvalidValueError, match="covers frames 0..18"):
