@@ -1,11 +1,60 @@
-"""Scene settings (``scene.monokinetics``) and the add-on's preferences."""
+"""Scene settings (``scene.monokinetics``) and the add-on's preferences.
+
+The preferences hold the *defaults* of the per-scene settings a user usually keeps from one
+analysis to the next (body height and mass, the joint model, the GRF / torque display scales).
+A scene setting that was never set (``is_property_set`` is False) takes the preference's value:
+operators read :meth:`MONOKINETICS_PG_scene.effective` (which writes nothing, so a failed Run
+leaves the scene as it was), a successful Run writes the values it used, and
+:func:`apply_preference_defaults` writes them from a one-shot timer after registration and from a
+timer the panel schedules when it draws a scene with unset settings (``draw()`` itself may not
+write).  Once set, a scene keeps its own value; ``monokinetics.reset_settings`` takes the
+preferences' values again.
+"""
 from __future__ import annotations
 
+from pathlib import Path
+
 import bpy
-from bpy.props import BoolProperty, FloatProperty, StringProperty
+from bpy.props import (BoolProperty, EnumProperty, FloatProperty, IntVectorProperty,
+                       StringProperty)
 
 # the extension's own package name, bl_ext.<repo>.monokinetics (the preferences' bl_idname)
 from .. import __package__ as base_package
+
+#: Folder of the joint models shipped with the extension (``core.jointmodel.MODELS_DIR``; not
+#: imported from there so that drawing the panel imports no ``core`` module).
+BUNDLED_MODELS_DIR = Path(__file__).resolve().parents[1] / "sample_data" / "models"
+
+BUNDLED_MODELS = (
+    ('walking', "Walking", "Bundled joint model trained on the CMU walking clips"),
+    ('lifting', "Lifting", "Bundled joint model trained on the real lifts (CMU 115, 02_06)"),
+)
+MODEL_ITEMS = BUNDLED_MODELS + (
+    ('FILE', "Model File", "Your own joint model (a folder with jointmodel.json / "
+                           "jointmodel.npz, as 'python -m core train' writes it)"),
+)
+CAMERA_ITEMS = (
+    ('auto', "Auto", "Weak or full perspective, whichever explains the tracks better"),
+    ('weak_perspective', "Weak Perspective", "Orthographic camera with a per-frame scale"),
+    ('perspective', "Perspective", "Pinhole camera with a per-frame focal length"),
+)
+
+#: (scene setting, preference) pairs: the preference is the scene setting's default.
+DEFAULTED = (
+    ("body_height", "default_body_height"),
+    ("body_mass", "default_body_mass"),
+    ("model", "default_model"),
+    ("grf_scale", "default_grf_scale"),
+    ("torque_scale", "default_torque_scale"),
+)
+_PREFERENCE_OF = dict(DEFAULTED)
+
+
+def _tracks_changed(self, context) -> None:
+    """Read the 2D tracks when their path or reading settings change: the panel's preview."""
+    from .operators import update_tracks_preview
+
+    update_tracks_preview(self)
 
 
 class MONOKINETICS_PG_scene(bpy.types.PropertyGroup):
@@ -14,8 +63,9 @@ class MONOKINETICS_PG_scene(bpy.types.PropertyGroup):
     tracks_path: StringProperty(
         name="2D Tracks",
         description="2D keypoint file (MonoKinetics / DeepLabCut CSV, COCO JSON, .npz) "
-                    "or a folder of OpenPose *_keypoints.json files",
-        subtype='FILE_PATH',
+                    "or a folder of OpenPose per-frame JSON files (pick the folder, or one of "
+                    "its files)",
+        subtype='FILE_PATH', update=_tracks_changed,
     )
     mocap_path: StringProperty(
         name="Motion Capture",
@@ -24,9 +74,24 @@ class MONOKINETICS_PG_scene(bpy.types.PropertyGroup):
     )
     fps_override: FloatProperty(
         name="Tracks FPS",
-        description="Frame rate of the 2D tracks in Hz, overriding the file's (0 = from the file)",
-        default=0.0, min=0.0, soft_max=240.0,
+        description="Frame rate of the 2D tracks in Hz, overriding the file's (0 = from the file; "
+                    "OpenPose folders store none: 30 is assumed)",
+        default=0.0, min=0.0, soft_max=240.0, update=_tracks_changed,
     )
+    image_size_override: IntVectorProperty(
+        name="Image Size",
+        description="Width and height of the video in pixels, overriding the file's "
+                    "(0 = from the file)",
+        size=2, default=(0, 0), min=0, soft_max=8192, subtype='NONE', update=_tracks_changed,
+    )
+    tracks_format: StringProperty(
+        name="Tracks Format", description="Format of the 2D track file, as detected", default="")
+    tracks_preview: StringProperty(
+        name="Tracks Preview",
+        description="What reading the 2D tracks found (frames, joints, occluded points)",
+        default="")
+    tracks_error: StringProperty(
+        name="Tracks Error", description="Why the 2D tracks cannot be read", default="")
     body_height: FloatProperty(
         name="Body Height",
         description="Height of the person, metres",
@@ -41,6 +106,30 @@ class MONOKINETICS_PG_scene(bpy.types.PropertyGroup):
         name="Tracks Info", description="Summary of the last 2D track import", default="")
     mocap_info: StringProperty(
         name="Mocap Info", description="Summary of the last motion capture import", default="")
+
+    # the joint model and the Run (addon/operators.py, MONOKINETICS_OT_run)
+    model: EnumProperty(
+        name="Joint Model",
+        description="Joint statistical model of the motion category (Sec. 5 of the paper)",
+        items=MODEL_ITEMS, default='walking',
+    )
+    model_path: StringProperty(
+        name="Model File",
+        description="Joint model folder, or its jointmodel.json",
+        subtype='FILE_PATH',
+    )
+    camera_model: EnumProperty(
+        name="Camera", description="Camera model of the recovered camera path",
+        items=CAMERA_ITEMS, default='auto',
+    )
+    run_info: StringProperty(
+        name="Run Info", description="What the last Run did (model, neighbours, time)",
+        default="")
+    run_warnings: StringProperty(
+        name="Run Warnings", description="Warnings of the last Run's result (JSON list)",
+        default="")
+    run_bake: StringProperty(
+        name="Run Bake", description="Bake id of the last Run", default="")
 
     # bake of a pipeline result (addon/bake.py)
     result_path: StringProperty(
@@ -78,17 +167,38 @@ class MONOKINETICS_PG_scene(bpy.types.PropertyGroup):
     result_bake: StringProperty(
         name="Result Bake", description="Id of the last bake", default="")
 
+    def effective(self, name: str):
+        """The value an operator uses: the scene's, or the preference's while unset."""
+        pref = _PREFERENCE_OF.get(name)
+        if pref is None or self.is_property_set(name):
+            return getattr(self, name)
+        return getattr(preferences(), pref)
+
     def bake_settings(self, first_frame: int):
         """The bake's settings (:class:`.bake_plan.BakeSettings`) from these properties."""
         from .bake_plan import BakeSettings
 
-        return BakeSettings(grf_scale=self.grf_scale, grf_threshold=self.grf_threshold,
-                            torque_scale=self.torque_scale, nrsfm=self.bake_nrsfm,
+        return BakeSettings(grf_scale=self.effective("grf_scale"),
+                            grf_threshold=self.grf_threshold,
+                            torque_scale=self.effective("torque_scale"), nrsfm=self.bake_nrsfm,
                             camera=self.bake_camera, first_frame=first_frame)
+
+    def model_source(self) -> str:
+        """What :func:`core.pipeline.load_model` gets: a bundled name or a path ('' if none)."""
+        model = self.effective("model")
+        if model == 'FILE':
+            from .operators import resolve_path
+
+            return resolve_path(self.model_path)
+        return model
+
+    def unset_defaults(self) -> list:
+        """Names of the settings that still take their default from the preferences."""
+        return [name for name, _ in DEFAULTED if not self.is_property_set(name)]
 
 
 class MONOKINETICS_preferences(bpy.types.AddonPreferences):
-    """User preferences of the extension."""
+    """User preferences of the extension: the defaults of every new scene's settings."""
 
     bl_idname = base_package
 
@@ -97,8 +207,37 @@ class MONOKINETICS_preferences(bpy.types.AddonPreferences):
         description="Image pixels per scene unit (metre) when placing 2D tracks on the image plane",
         default=1000.0, min=1.0, soft_max=10000.0,
     )
+    default_body_height: FloatProperty(
+        name="Body Height", description="Default height of the person, metres",
+        default=1.75, min=0.5, max=2.5, subtype='DISTANCE', unit='LENGTH',
+    )
+    default_body_mass: FloatProperty(
+        name="Body Mass", description="Default mass of the person, kilograms",
+        default=75.0, min=10.0, max=300.0, subtype='UNSIGNED', unit='MASS',
+    )
+    default_model: EnumProperty(
+        name="Joint Model", description="Default joint model of a new scene",
+        items=BUNDLED_MODELS, default='walking',
+    )
+    default_grf_scale: FloatProperty(
+        name="GRF Scale", description="Default newtons per metre of GRF arrow",
+        default=1000.0, min=1.0, soft_max=10000.0,
+    )
+    default_torque_scale: FloatProperty(
+        name="Torque Scale", description="Default newton-metres per metre of torque-sphere radius",
+        default=1000.0, min=1.0, soft_max=10000.0,
+    )
+
     def draw(self, context):
-        col = self.layout.column()
+        layout = self.layout
+        layout.use_property_split = True
+        col = layout.column(heading="Scene Defaults")
+        col.prop(self, "default_body_height")
+        col.prop(self, "default_body_mass")
+        col.prop(self, "default_model")
+        col.prop(self, "default_grf_scale")
+        col.prop(self, "default_torque_scale")
+        col = layout.column(heading="2D Track Import")
         col.prop(self, "pixels_per_unit")
 
 
@@ -107,17 +246,58 @@ class _DefaultPreferences:
     (``addon/batch.py`` running from the source tree): the preferences' defaults."""
 
     pixels_per_unit = 1000.0
+    default_body_height = 1.75
+    default_body_mass = 75.0
+    default_model = 'walking'
+    default_grf_scale = 1000.0
+    default_torque_scale = 1000.0
 
 
-def preferences(context):
+def preferences(context=None):
     """The add-on's preferences (their defaults when the add-on is not enabled in Blender)."""
-    addon = context.preferences.addons.get(base_package)
+    prefs = (context or bpy.context).preferences
+    addon = prefs.addons.get(base_package) if prefs is not None else None
     return addon.preferences if addon is not None else _DefaultPreferences()
+
+
+def apply_preference_defaults(scene, prefs=None, *, force: bool = False) -> list:
+    """Give ``scene.monokinetics``'s unset settings (all with ``force``) the preferences' values.
+
+    Returns the names of the settings written.
+    """
+    props = getattr(scene, "monokinetics", None)
+    if props is None:
+        return []
+    prefs = prefs or preferences()
+    written = []
+    for name, pref in DEFAULTED:
+        if force or not props.is_property_set(name):
+            setattr(props, name, getattr(prefs, pref))
+            written.append(name)
+    return written
+
+
+def _apply_to_all_scenes():
+    """Timer callback: preference defaults into every scene that lacks them; runs once."""
+    data = bpy.data
+    if isinstance(data, bpy.types.BlendData):
+        for scene in data.scenes:
+            apply_preference_defaults(scene)
+    return None
+
+
+def schedule_preference_defaults() -> None:
+    """Apply the preference defaults soon (from ``draw()``, which may not write)."""
+    if not bpy.app.timers.is_registered(_apply_to_all_scenes):
+        bpy.app.timers.register(_apply_to_all_scenes, first_interval=0.0)
 
 
 def register_scene_property() -> None:
     bpy.types.Scene.monokinetics = bpy.props.PointerProperty(type=MONOKINETICS_PG_scene)
+    schedule_preference_defaults()
 
 
 def unregister_scene_property() -> None:
+    if bpy.app.timers.is_registered(_apply_to_all_scenes):
+        bpy.app.timers.unregister(_apply_to_all_scenes)
     del bpy.types.Scene.monokinetics

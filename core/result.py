@@ -9,7 +9,7 @@ with the ground plane at z = 0; arrays time-first with F frames at ``fps``.
 from __future__ import annotations
 
 import json
-from dataclasses import dataclass, field, fields
+from dataclasses import MISSING, dataclass, field, fields
 from pathlib import Path
 from typing import Dict, Optional, Tuple
 
@@ -100,6 +100,10 @@ class Result:
         Motion category of the model used (``"walking"``, ``"lifting"``, ...).
     source : str
         The tracks file.
+    warnings : tuple of str
+        What the pipeline wants the user to know (the query is far from the training set, a
+        fallback Theta was used, the camera could not be recovered, ...); empty when all went
+        as planned.
     """
 
     fps: float
@@ -124,6 +128,7 @@ class Result:
     camera: Optional[CameraPath] = None
     category: str = ""
     source: str = ""
+    warnings: Tuple[str, ...] = ()
 
     def __post_init__(self) -> None:
         F = np.asarray(self.positions).shape[0]
@@ -140,6 +145,7 @@ class Result:
             if a.shape != shape:
                 raise ShapeError(f"Result.{name} must have shape {shape}, got {a.shape}")
             object.__setattr__(self, name, a.astype(int if name == "phases" else float))
+        object.__setattr__(self, "warnings", tuple(str(w) for w in self.warnings))
         if any(j not in JOINTS for j in self.joints):
             raise ShapeError("Result.joints must be canonical joint names")
         if self.camera is not None:
@@ -205,6 +211,11 @@ class Result:
         for f in fields(cls):
             if f.name == "camera":
                 continue
-            v = arrays[f.name] if f.name in arrays else meta[f.name]
+            if f.name in arrays:
+                v = arrays[f.name]
+            elif f.name in meta or f.default is MISSING:
+                v = meta[f.name]
+            else:  # a field added after the file was written: its default
+                v = f.default
             kw[f.name] = tuple(v) if isinstance(v, list) else v
         return cls(camera=camera, **kw)

@@ -75,7 +75,6 @@ NDOF = sk.N_DOF
 NINT = sk.N_INTERNAL_DOF
 
 #: Optimisers of :func:`fit_motion`.
-_DEBUG = bool(__import__("os").environ.get("MK_FIT_DEBUG"))
 METHODS = ("gauss-newton", "trust-constr", "slsqp")
 #: Eq. 10 weights (w0, w1, w2) per motion category (paper, Sec. 4).
 PAPER_WEIGHTS: Dict[str, Tuple[float, float, float]] = {
@@ -505,7 +504,8 @@ def springs_from_torques(q: np.ndarray, qd: np.ndarray, tau: np.ndarray, table: 
             res = lsq_linear(A, np.concatenate([tj, [0.0, 0.0]]),
                              bounds=(lo * [sq, 1, sd], hi * [sq, 1, sd]), method="bvls",
                              tol=1e-12)
-            k, c, d = res.x[0] / sq, res.x[1], res.x[2] / sd
+            # bvls may return -1e-16 for a bound of 0: clamp to the feasible box
+            k, c, d = max(res.x[0] / sq, 0.0), res.x[1], max(res.x[2] / sd, 0.0)
             # the torque at the mean angle, c, needs kappa (q_rest - mean) = c: keep the rest
             # angle within max_rest_offset of the mean (a weak spring far from its rest angle)
             k = min(max(k, abs(c) / max_rest_offset), kmax[j])
@@ -847,7 +847,6 @@ def _gauss_newton(prob: _Problem, full_of, jacobian, x0, f_start, lo, hi, maxite
         i = int(np.argmin(fs))
         if fs[i] < f:
             rel = (f - fs[i]) / max(f, 1e-300)
-            if _DEBUG: print("GN", f, fs, lam, flush=True)
             x, f = cands[i][1], float(fs[i])
             lam = max(1e-8, lam * cands[i][0] / 3.0)
             stall = stall + 1 if rel < 1e-4 else 0

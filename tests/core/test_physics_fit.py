@@ -304,3 +304,14 @@ def test_fit_motion_bad_input(zero_g):
         fit_motion(zero_g, q, 60.0, phases=[0, 10, 20], theta0=_theta(2, "lifting"))
     with pytest.raises(InvalidValueError, match="method"):
         fit_motion(zero_g, q, 60.0, method="newton")
+
+
+def test_fit_motion_can_be_cancelled_and_reports_progress(zero_g):
+    from core.errors import CancelledError
+    rng = np.random.default_rng(2)
+    q = np.tile(zero_g.neutral_q(), (8, 1)) + rng.normal(0, 0.01, (8, 29))
+    seen = []
+    with pytest.raises(CancelledError):
+        fit_motion(zero_g, q, 60.0, floor_height=-100.0, phases=[0, 8],
+                   progress=lambda f, m: seen.append((f, m)), should_cancel=lambda: True)
+    assert seen and seen[0][0] == 0.0 and all(0.0 <= f <= 1.0 for f, _ in seen)

@@ -1,0 +1,519 @@
+"""Inference (Sec. 5): 2D tracks -> physically simulated 3D motion, torques, GRF and camera path.
+
+Pure numpy (it runs inside Blender, whose Python has numpy only; a test runs it with scipy,
+scikit-learn and cvxpy made unimportable)::
+
+    Tracks2D --core.nrsfm.reconstruct--> rough 3D poses, cameras, D (b x k)
+      --local k-NN regression in the joint space (core.knn.LocalKNNRegressor)--> Theta
+      --BodyModel with the reconstruction's mean bone lengths (Sec. 6.2.1)
+      --core.physics.simulate (springs per phase, contact)--> q(t), joints with translation,
+        torques (Eq. 7), contact forces (Eq. 8), CoP
+      --core.camera.recover_camera_path--> camera per frame
+      --core.analysis--> E_lv --> core.result.Result
+
+:func:`run_steps` is a generator of progress steps ``(fraction, message)`` whose last item is the
+:class:`~core.result.Result` (the Blender add-on steps it from a modal timer); :func:`run` drains
+it with ``progress`` / ``should_cancel`` callbacks.
+
+How Theta meets a new subject (documented choices the paper leaves open)
+-----------------------------------------------------------------------
+* **Query**: ``vec(D)`` of the reconstruction (Eq. 12) with the joint model's fixed ``b``; the
+  DCT basis is scaled so ``D`` describes the coefficient trajectories over the clip's
+  *normalised* time, like the training sequences' ``D_k``.
+* **Regression**: the k nearest training sequences (plain Euclidean distance in ``vec(D)``,
+  inverse-distance weights, the model's ``knn`` settings) give Theta, the normalised phase
+  edges, the duration and the floor clearance of the training body.
+* **Distance warning**: ``Result.knn_distance`` is the distance to the nearest training
+  sequence divided by the model's ``distance_scale`` (the median leave-one-out nearest-neighbour
+  distance of the training set): about 1 for a clip like the training sequences.  Above the
+  model's ``warn_distance`` the result carries a warning (another category, a long clip of
+  several cycles, or very noisy tracks).
+* **Body**: :meth:`BodyModel.from_motion` of the reconstruction (mean bone lengths, mean trunk
+  and foot shapes), scaled to ``body_height`` (the reconstruction's size is the training set's
+  mean: weak perspective cannot see size), ``body_mass`` and the model's anthropometric table.
+* **Scaling Theta to that body**: with mass ratio ``r = body_mass / training mass`` and stature
+  ratio ``s``: spring stiffness and damping x ``r s`` (gravity torques scale with m g L), contact
+  parameters x ``r`` (exact for a pure mass change), root velocity x ``s``; the root height is
+  set so the lowest contact point has the training clearance (x ``s``) above the floor z = 0;
+  the body starts above the origin facing +y.
+* **Phases and timing**: the regressed normalised edges times the clip's frame count, the
+  simulation in real time -- unless the clip lasts more than :data:`WARP_RATIO` times longer or
+  shorter than the regressed training duration (a clip of several cycles, a much slower
+  motion): then the simulation runs over the training duration, where its Theta is known to
+  hold, and its states are resampled onto the clip (``timing="warp"``, with a warning).
+* **Divergence**: when the simulation of the regressed Theta diverges, each neighbour's own
+  Theta is tried in order of distance (a warning says so); when all diverge a
+  :class:`~core.errors.SolverError` names the frame where the first attempt failed.
+"""
+from __future__ import annotations
+
+import time
+from typing import Callable, Dict, Generator, List, Optional, Tuple, Union
+
+import numpy as np
+
+from . import skeleton as sk
+from .analysis import lumbar_effort
+from .camera import recover_camera_path
+from .errors import (CancelledError, InvalidValueError, ModelFileError, MonoKineticsError,
+                     ShapeError, SolverError)
+from .jointmodel import JointModel, fractions_to_edges, stature, theta_layout
+from .nrsfm.solver import Reconstruction, reconstruct
+from .physics.fit import UPPER, Theta
+from .physics.kinematics import contact_positions
+from .physics.model import BodyModel, mean_bone_lengths
+from .physics.simulate import SimulationResult, simulate
+from .result import Result
+from .types import Motion3D, Tracks2D
+
+__all__ = ["run_steps", "run", "load_model", "adapt_theta", "simulate_clip", "warp_simulation",
+           "STAGES", "WARP_RATIO"]
+
+Progress = Optional[Callable[[float, str], None]]
+Cancel = Optional[Callable[[], bool]]
+ModelLike = Union[JointModel, str, "object"]
+
+#: Clips lasting more than this factor longer or shorter than the training sequences they
+#: resemble are simulated over the training duration and time-warped (``timing="auto"``).
+WARP_RATIO = 1.25
+#: Stages timed in ``timings`` (seconds).
+STAGES = ("nrsfm", "knn", "body", "simulation", "camera", "analysis")
+
+_NINT = sk.N_INTERNAL_DOF
+
+
+def load_model(model: ModelLike, category: Optional[str] = None) -> JointModel:
+    """A :class:`JointModel` from itself, a bundled name (``"walking"``) or a path."""
+    if isinstance(model, JointModel):
+        if category is not None and model.category != category:
+            raise ModelFileError(f"model is for category {model.category!r}, expected "
+                                 f"{category!r}")
+        return model
+    return JointModel.load(model, category=category)
+
+
+# ----------------------------------------------------------------------------------------------
+# Theta for a new body
+# ----------------------------------------------------------------------------------------------
+def adapt_theta(theta_vector: np.ndarray, body: BodyModel, jm: JointModel, *,
+                clearance: float, training_stature: float, body_mass: float) -> Theta:
+    """A regressed (or a neighbour's) Theta vector made valid and scaled to ``body``.
+
+    Clips the spring and contact parameters into their bounds (a local regression can step
+    outside them), scales them to the body (see the module doc), and places the body on the
+    floor above the origin.
+    """
+    P = jm.n_phases
+    v = np.array(theta_vector, dtype=float)
+    L = theta_layout(P)
+    s = stature(body.reference_pose) / float(training_stature)
+    r = float(body_mass) / jm.body_mass
+    for kap, damp in zip(L["kappa"], L["damping"]):
+        v[kap] = np.clip(v[kap], 0.0, UPPER["kappa"]) * (r * s)
+        v[damp] = np.clip(v[damp], 0.0, UPPER["damping"]) * (r * s)
+    v[-3] = np.clip(v[-3], 0.0, UPPER["kappa_v"]) * r
+    v[-2] = np.clip(v[-2], 0.0, UPPER["d_v"]) * r
+    v[-1] = np.clip(v[-1], 0.0, UPPER["d_h"]) * r
+    q0 = v[:sk.N_DOF]
+    qd0 = v[sk.N_DOF:2 * sk.N_DOF]
+    qd0[:3] *= s
+    q0[:3] = 0.0
+    lowest = float(contact_positions(body, q0)[:, 2].min())
+    q0[2] = float(clearance) * s - lowest
+    return Theta.from_vector(v, P, jm.physics_category)
+
+
+def simulate_clip(body: BodyModel, theta: Theta, edges: np.ndarray, fps: float, *,
+                  rtol: float = 1e-4, atol: float = 1e-6, max_step: float = 0.01,
+                  should_cancel: Cancel = None
+                  ) -> Generator[Tuple[int, SimulationResult], None, SimulationResult]:
+    """Simulate ``theta`` over the frames ``0 .. edges[-1] - 1`` phase by phase.
+
+    A generator: yields ``(phase, partial)`` after every phase and returns the whole
+    :class:`SimulationResult` (floor at z = 0).  Phase ``p`` integrates from its first frame to
+    the first frame of the next one with spring set ``p`` (as :func:`core.physics.simulate`
+    restarts at every phase boundary); a divergence raises :class:`SolverError` with the
+    clip's frame.
+    """
+    edges = np.asarray(edges, dtype=int)
+    F = int(edges[-1])
+    springs = theta.springs()
+    contact = theta.contact(0.0)
+    q = np.empty((F, sk.N_DOF))
+    qd = np.empty((F, sk.N_DOF))
+    y_q, y_qd = theta.q0, theta.qd0
+    for p in range(len(edges) - 1):
+        a, b = int(edges[p]), int(edges[p + 1])
+        last = p == len(edges) - 2
+        frames = np.arange(a, b if last else b + 1)
+        try:
+            part = simulate(body, y_q, y_qd, frames / fps, springs[p], contact, rtol=rtol,
+                            atol=atol, max_step=max_step, should_cancel=should_cancel)
+        except SolverError as exc:
+            frame = a + int(exc.frame) if exc.frame is not None else a
+            raise SolverError(f"phase {p}: {exc.message}", frame=frame) from None
+        n = b - a
+        q[a:b], qd[a:b] = part.q[:n], part.qd[:n]
+        if not last:
+            y_q, y_qd = part.q[-1], part.qd[-1]
+        yield p, part
+    bad = ~(np.isfinite(q).all(axis=1) & np.isfinite(qd).all(axis=1))
+    if bad.any():
+        raise SolverError("simulation produced NaN/inf states", frame=int(np.argmax(bad)))
+    return SimulationResult(t=np.arange(F) / fps, q=q, qd=qd, model=body, springs=springs,
+                            phase_times=edges[1:-1] / fps, contact=contact)
+
+
+def warp_simulation(sim: SimulationResult, n_frames: int, fps: float) -> SimulationResult:
+    """The states of ``sim`` resampled onto ``n_frames`` frames at ``fps`` (same start and end).
+
+    ``q`` is interpolated linearly in normalised time, ``qd`` too and scaled by the time
+    factor (so it stays the derivative of the warped ``q``); the phase switch times scale
+    alike.  Everything a :class:`SimulationResult` derives (joint positions, spring torques,
+    contact forces) is then computed from the warped states.
+    """
+    F0 = sim.t.size
+    src = np.linspace(0.0, 1.0, F0)
+    dst = np.linspace(0.0, 1.0, int(n_frames))
+    k = (F0 - 1) / max(int(n_frames) - 1, 1)          # source frames per clip frame
+    q = np.stack([np.interp(dst, src, sim.q[:, j]) for j in range(sim.q.shape[1])], axis=1)
+    qd = np.stack([np.interp(dst, src, sim.qd[:, j]) for j in range(sim.qd.shape[1])],
+                  axis=1) * k
+    span0 = max(sim.t[-1] - sim.t[0], 1e-12)
+    t = np.arange(int(n_frames)) / fps
+    pt = (np.asarray(sim.phase_times) - sim.t[0]) / span0 * (t[-1] - t[0]) + t[0]
+    return SimulationResult(t=t, q=q, qd=qd, model=sim.model, springs=sim.springs,
+                            phase_times=pt, contact=sim.contact, stats=sim.stats)
+
+
+# ----------------------------------------------------------------------------------------------
+# helpers
+# ----------------------------------------------------------------------------------------------
+def _yaw_about_z(lateral: np.ndarray) -> np.ndarray:
+    """(F, 3, 3) rotations about Z turning +x onto each (F, 3) lateral vector's heading."""
+    yaw = np.arctan2(lateral[:, 1], lateral[:, 0])
+    c, s = np.cos(yaw), np.sin(yaw)
+    R = np.zeros((len(yaw), 3, 3))
+    R[:, 0, 0], R[:, 0, 1], R[:, 1, 0], R[:, 1, 1], R[:, 2, 2] = c, -s, s, c, 1.0
+    return R
+
+
+def _bone_lengths(pos: np.ndarray) -> np.ndarray:
+    pairs = np.array(sk.bone_index_pairs(sk.JOINTS))
+    return np.linalg.norm(pos[:, pairs[:, 1]] - pos[:, pairs[:, 0]], axis=-1)
+
+
+class _Stopwatch:
+    """Wall time (``timings[stage]``) and CPU time of this process (``timings[stage + "_cpu"]``)
+    per stage, plus ``total`` / ``total_cpu``; CPU time is what a loaded machine cannot
+    inflate."""
+
+    def __init__(self, out: dict) -> None:
+        self.out = out
+        self.t_all, self.c_all = time.perf_counter(), time.process_time()
+        self.t0, self.c0 = self.t_all, self.c_all
+
+    def start(self) -> None:
+        self.t0, self.c0 = time.perf_counter(), time.process_time()
+
+    def stop(self, stage: str) -> None:
+        self.out[stage] = time.perf_counter() - self.t0
+        self.out[stage + "_cpu"] = time.process_time() - self.c0
+
+    def total(self) -> None:
+        self.out["total"] = time.perf_counter() - self.t_all
+        self.out["total_cpu"] = time.process_time() - self.c_all
+
+
+def _check_inputs(tracks, body_height, body_mass) -> None:
+    if not isinstance(tracks, Tracks2D):
+        raise ShapeError(f"tracks must be a Tracks2D, got {type(tracks).__name__}")
+    if not (np.isfinite(body_mass) and 10.0 <= float(body_mass) <= 400.0):
+        raise InvalidValueError(f"body mass must be 10..400 kg, got {body_mass}",
+                                path=tracks.source or None)
+    if body_height is not None and not (np.isfinite(body_height)
+                                        and 0.5 <= float(body_height) <= 2.6):
+        raise InvalidValueError(f"body height must be 0.5..2.6 m, got {body_height}",
+                                path=tracks.source or None)
+
+
+# ----------------------------------------------------------------------------------------------
+# the pipeline
+# ----------------------------------------------------------------------------------------------
+def run_steps(tracks: Tracks2D, model: ModelLike, *, body_height: Optional[float] = None,
+              body_mass: float = 75.0, category: Optional[str] = None,
+              n_neighbors: Optional[int] = None, warn_distance: Optional[float] = None,
+              camera_model: str = "auto", camera_smooth: float = 0.1,
+              timing: str = "auto", nrsfm_options: Optional[dict] = None,
+              timings: Optional[Dict[str, float]] = None, info: Optional[dict] = None,
+              should_cancel: Cancel = None
+              ) -> Generator[Union[Tuple[float, str], Result], None, Result]:
+    """The whole inference as a generator of progress steps; the last item is the Result.
+
+    Parameters
+    ----------
+    tracks : Tracks2D
+        2D tracks of one person (any canonical joint subset; occluded points are dropped).
+    model : JointModel, bundled name (``"walking"``, ``"lifting"``) or path
+    body_height : float, optional
+        Subject's standing height, m.  Default: the training set's mean size (the stature of the
+        reconstruction as it comes out of the NRSfM), reported in ``Result.body_height``.
+    body_mass : float
+        kg.
+    category : str, optional
+        When given, the model must be of this category.
+    n_neighbors : int, optional
+        k of the k-NN (default: the model's).
+    warn_distance : float, optional
+        Normalised k-NN distance above which the result warns (default: the model's).
+    camera_model : {"auto", "weak_perspective", "perspective"}
+    camera_smooth : float
+        Temporal smoothing of the camera path, s (:func:`core.camera.recover_camera_path`).
+    timing : {"auto", "real", "warp"}
+        ``"real"``: simulate in real time over the clip, phase boundaries at the regressed
+        normalised edges; ``"warp"``: simulate over the regressed training duration and
+        resample the states onto the clip (:func:`warp_simulation`); ``"auto"``: real time when
+        the clip lasts within a factor :data:`WARP_RATIO` of that duration, else warp, and the
+        other mode when every candidate diverges in the first.
+    nrsfm_options : dict, optional
+        Extra keyword arguments of :func:`core.nrsfm.reconstruct`.
+    timings : dict, optional
+        Filled with the wall time (``timings[stage]``) and this process's CPU time
+        (``timings[stage + "_cpu"]``) of every stage (:data:`STAGES`) and ``"total"``, s.
+    info : dict, optional
+        Filled with ``neighbours`` (training-sequence indices), ``neighbour_clips``,
+        ``neighbour_distances`` (normalised), ``theta_source`` (which candidate was simulated),
+        ``phase_edges`` (frames) and ``scale`` (body size factor applied to the reconstruction).
+    should_cancel : callable() -> bool, optional
+        Polled between and inside stages; True raises :class:`CancelledError`.
+
+    Yields
+    ------
+    (fraction, message) tuples, then the :class:`Result`.
+
+    Raises
+    ------
+    ShapeError, InvalidValueError
+        Bad tracks or settings; a clip too short for the model's phases.
+    ModelFileError
+        The model cannot be loaded or is of another category.
+    SolverError
+        The reconstruction failed, or every Theta candidate's simulation diverged (the frame
+        is named).
+    CancelledError
+    """
+    tim = timings if timings is not None else {}
+    clock = _Stopwatch(tim)
+    src = tracks.source or None if isinstance(tracks, Tracks2D) else None
+
+    def cancel_check() -> None:
+        if should_cancel is not None and should_cancel():
+            raise CancelledError("cancelled", path=src)
+
+    _check_inputs(tracks, body_height, body_mass)
+    jm = load_model(model, category)
+    F, P = tracks.n_frames, jm.n_phases
+    min_frames = 2 * P + 1
+    if F < min_frames:
+        raise InvalidValueError(
+            f"the clip has {F} frame(s); the {jm.category} model's {P} motion phases need at "
+            f"least {min_frames} (2 per phase and one to start)", path=src, frame=F - 1)
+    warn: List[str] = []
+    yield 0.01, f"NRSfM reconstruction of {F} frames ({jm.category} base poses)"
+
+    # -- 1. NRSfM --------------------------------------------------------------------------------
+    clock.start()
+    opts = dict(nrsfm_options or {})
+    opts.setdefault("n_bases", jm.n_bases)
+    rec: Reconstruction = reconstruct(tracks, jm.motion_model, should_cancel=should_cancel,
+                                      **opts)
+    clock.stop("nrsfm")
+    warn.extend(f"NRSfM: {w}" for w in rec.warnings)
+    cancel_check()
+    yield 0.45, f"NRSfM done ({rec.residual_px:.1f} px RMS); k-NN in the joint space"
+
+    # -- 2. k-NN ---------------------------------------------------------------------------------
+    clock.start()
+    D = rec.weights
+    if D.shape[0] != jm.n_bases:  # defensive: a solver that returns another b
+        D2 = np.zeros((jm.n_bases, jm.n_components))
+        n = min(jm.n_bases, D.shape[0])
+        D2[:n] = D[:n]
+        D = D2
+    query = jm.features(D)
+    reg = jm.regressor(n_neighbors)
+    dist, idx = reg.kneighbors(query)
+    dist, idx = dist[0], idx[0]
+    y = reg.predict(query)[0]
+    scale = float(jm.knn.get("distance_scale", 1.0)) or 1.0
+    knn_distance = float(dist[0] / scale)
+    limit = float(jm.knn.get("warn_distance", 3.0) if warn_distance is None else warn_distance)
+    if knn_distance > limit:
+        warn.append(
+            f"the clip is far from the {jm.category} training set: normalised k-NN distance "
+            f"{knn_distance:.2f} > {limit:.2f} (training sequences lie at about 1 from each "
+            f"other); it may be another kind of motion, several motion cycles or very noisy "
+            f"tracks, and its physical parameters are extrapolated")
+    targets = jm.targets()
+    clock.stop("knn")
+    cancel_check()
+    names = [jm.sequences[i].get("clip", str(i)) for i in idx]
+    yield 0.5, (f"nearest training sequences: {', '.join(names)} (distance "
+                f"{knn_distance:.2f}); building the body model")
+
+    # -- 3. body ---------------------------------------------------------------------------------
+    clock.start()
+    rough = np.asarray(rec.body_poses, dtype=float)            # (F, 21, 3), model frame, centred
+    lengths = mean_bone_lengths(rough, rec.joints, src)
+    rec_stature = stature(lengths)
+    s_body = float(body_height) / rec_stature if body_height is not None else 1.0
+    height = float(body_height) if body_height is not None else rec_stature
+    rough = rough * s_body
+    shape_motion = Motion3D(positions=rough, fps=tracks.fps, joints=rec.joints,
+                            source=tracks.source)
+    body = BodyModel.from_motion(shape_motion, body_mass=float(body_mass),
+                                 table=jm.anthropometry.get("table", "de_leva_male"),
+                                 contact=jm.anthropometry.get("contact", "sole4"))
+    clock.stop("body")
+    cancel_check()
+
+    # -- 4. simulation -------------------------------------------------------------------------
+    clock.start()
+    candidates = [("k-NN regression", y)]
+    if len(idx) > 1 or not np.allclose(targets[idx[0]], y):
+        candidates += [(f"nearest neighbour {k + 1} ({names[k]})", targets[i])
+                       for k, i in enumerate(idx)]
+    clip_s = F / tracks.fps
+    ratio = clip_s / max(float(jm.split_targets(y)["duration"]), 1e-9)
+    if timing == "auto":
+        modes = ["real", "warp"] if abs(np.log(ratio)) <= np.log(WARP_RATIO) else \
+            ["warp", "real"]
+    elif timing in ("real", "warp"):
+        modes = [timing]
+    else:
+        raise InvalidValueError(f"timing must be 'auto', 'real' or 'warp', got {timing!r}")
+    attempts = [(m, c) for m in modes for c in candidates]
+    sim = None
+    failures: List[SolverError] = []
+    used = None
+    frac = [0.5]
+
+    def step(f: float) -> float:
+        frac[0] = max(frac[0], min(f, 0.85))
+        return frac[0]
+
+    for a_i, (mode, (label, yy)) in enumerate(attempts):
+        parts = jm.split_targets(yy)
+        fr = np.maximum.accumulate(np.clip(parts["phase_edges"], 0.0, 1.0))
+        F_sim = F if mode == "real" else max(
+            min_frames, int(round(parts["duration"] * tracks.fps)))
+        edges = fractions_to_edges(fr, F_sim)
+        what = label if mode == "real" else f"{label}, time-warped from {F_sim} frames"
+        try:
+            theta = adapt_theta(parts["theta"], body, jm, clearance=parts["clearance"],
+                                training_stature=parts["stature"], body_mass=float(body_mass))
+        except MonoKineticsError as exc:
+            failures.append(SolverError(f"{what}: invalid Theta ({exc})", frame=0))
+            continue
+        gen = simulate_clip(body, theta, edges, tracks.fps, rtol=jm.simulation["rtol"],
+                            atol=jm.simulation["atol"], max_step=jm.simulation["max_step"],
+                            should_cancel=should_cancel)
+        try:
+            while True:
+                p, _ = next(gen)
+                yield (step(0.5 + 0.35 * (p + 1) / P),
+                       f"simulation ({what}): phase {p + 1}/{P} done")
+        except StopIteration as stop:
+            sim = stop.value
+        except SolverError as exc:
+            fail = 0 if exc.frame is None else int(exc.frame)
+            if F_sim != F:
+                fail = int(round(fail * (F - 1) / max(F_sim - 1, 1)))
+            failures.append(SolverError(f"{what}: {exc.message}", frame=fail))
+            yield step(0.5 + 0.005 * (a_i + 1)), (
+                f"simulation ({what}) diverged at frame {fail}; trying the next candidate")
+            continue
+        if F_sim != F:
+            sim = warp_simulation(sim, F, tracks.fps)
+        used = (what, theta, fractions_to_edges(fr, F), mode)
+        break
+    if sim is None:
+        first = failures[0]
+        raise SolverError("the simulation diverged for every Theta candidate: "
+                          + "; ".join(f"{f.message} (frame {f.frame})" for f in failures),
+                          path=src, frame=first.frame)
+    if failures:
+        warn.append(f"the simulation of the k-NN regressed Theta diverged at frame "
+                    f"{failures[0].frame}; used the {used[0]} instead")
+    if used[3] == "warp" and abs(np.log(ratio)) > np.log(WARP_RATIO):
+        warn.append(f"the clip lasts {clip_s:.2f} s, {ratio:.2f} x the {jm.category} training "
+                    f"sequences it resembles: their simulated motion was time-warped onto it "
+                    "(torques and forces are those of the warped states)")
+    clock.stop("simulation")
+    cancel_check()
+    yield 0.86, "recovering the camera path"
+
+    # -- 5. results ------------------------------------------------------------------------------
+    positions = sim.joint_positions()
+    tau_int = sim.joint_torques()
+    torques = np.zeros((F, sk.N_DOF))
+    torques[:, 6:] = tau_int
+    cf = sim.contact_forces()
+    foot_forces = np.stack([sim.grf("l"), sim.grf("r")], axis=1)
+    cop = np.stack([sim.cop("l"), sim.cop("r")], axis=1)
+    # the rough reconstruction aligned to the simulation: per-frame heading + joint mean
+    J = sk.JOINT_INDEX
+    lat = positions[:, J["r_hip"]] - positions[:, J["l_hip"]]
+    lat[:, 2] = 0.0
+    R = _yaw_about_z(lat)
+    nrsfm_positions = np.einsum("fab,fjb->fja", R, rough - rough.mean(axis=1, keepdims=True)) \
+        + positions.mean(axis=1, keepdims=True)
+
+    clock.start()
+    camera = None
+    try:
+        camera = recover_camera_path(positions, tracks, joints=sk.JOINTS, model=camera_model,
+                                     smooth=camera_smooth, should_cancel=should_cancel)
+    except SolverError as exc:
+        warn.append(f"camera path not recovered: {exc.message}")
+    clock.stop("camera")
+    cancel_check()
+    yield 0.96, "analysis"
+
+    clock.start()
+    lumbar = -sim.lumbar_flexion_torque()              # positive = extension moment
+    e_lv = lumbar_effort(lumbar, tracks.fps)
+    result = Result(
+        fps=tracks.fps, joints=sk.JOINTS, positions=positions, q=sim.q, qdot=sim.qd,
+        torques=torques, contact_points=tuple(body.contact_names), contact_forces=cf,
+        foot_forces=foot_forces, cop=cop, phases=sim.phase_index(), lumbar_torque=lumbar,
+        e_lv=e_lv, body_mass=float(body_mass), body_height=height,
+        nrsfm_positions=nrsfm_positions, bone_lengths_nrsfm=_bone_lengths(rough),
+        reprojection_px=float(rec.residual_px), knn_distance=knn_distance, camera=camera,
+        category=jm.category, source=tracks.source, warnings=tuple(warn))
+    clock.stop("analysis")
+    clock.total()
+    if info is not None:
+        info.update(neighbours=[int(i) for i in idx], neighbour_clips=names,
+                    neighbour_distances=[float(d / scale) for d in dist], theta_source=used[0],
+                    phase_edges=[int(e) for e in used[2]], timing=used[3], scale=s_body,
+                    failures=[f"{f.message} (frame {f.frame})" for f in failures])
+    yield 1.0, (f"done in {tim['total']:.1f} s" + (f" ({len(warn)} warning(s))" if warn else ""))
+    yield result
+    return result
+
+
+def run(tracks: Tracks2D, model: ModelLike, progress: Progress = None,
+        should_cancel: Cancel = None, **kwargs) -> Result:
+    """Run :func:`run_steps` to the end; ``progress(fraction, message)`` sees every step.
+
+    Keyword arguments go to :func:`run_steps`.
+    """
+    result = None
+    for item in run_steps(tracks, model, should_cancel=should_cancel, **kwargs):
+        if isinstance(item, Result):
+            result = item
+        elif progress is not None:
+            progress(*item)
+    assert result is not None
+    return result

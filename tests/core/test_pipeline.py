@@ -1,0 +1,338 @@
+"""The inference pipeline (Sec. 5): tracks -> NRSfM -> k-NN -> simulation -> camera -> Result."""
+from __future__ import annotations
+
+import subprocess
+import sys
+import textwrap
+from dataclasses import replace
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+import jm_synthetic as S
+from core import skeleton as sk
+from core.errors import (CancelledError, InvalidValueError, ModelFileError, ShapeError,
+                         SolverError)
+from core.jointmodel import JointModel, stature
+from core.metrics import sequence_errors
+from core.nrsfm.synthetic import project, random_camera_path
+from core.pipeline import run, run_steps
+from core.result import Result
+
+ROOT = Path(__file__).resolve().parents[2]
+TRACKS = ROOT / "sample_data" / "tracks" / "pose2sim_balancing_cam01.csv"
+
+
+@pytest.fixture(scope="module")
+def synthetic():
+    return S.build()
+
+
+def _tracks(motion, seed=0, **kw):
+    rng = np.random.default_rng(seed)
+    cams = random_camera_path(motion.positions.mean(axis=1), rng, distance=(4.0, 8.0))
+    tracks, cam_frame = project(motion.positions, motion.joints, cams, fps=motion.fps, **kw)
+    return tracks, cam_frame, cams
+
+
+@pytest.fixture(scope="module")
+def own_runs(synthetic):
+    """Every synthetic training sequence projected by a random camera and run through the
+    pipeline (weak-perspective camera model, to keep the test short)."""
+    jm, motions, _ = synthetic
+    out = []
+    for k, m in enumerate(motions):
+        tracks, cam_frame, cams = _tracks(m, seed=k)
+        info, timings = {}, {}
+        res = run(tracks, jm, camera_model="weak_perspective", info=info, timings=timings)
+        out.append((tracks, res, info, timings, cams))
+    return out
+
+
+def test_own_projection_finds_own_theta(synthetic, own_runs):
+    jm, motions, _ = synthetic
+    for k, (_, res, info, _, _) in enumerate(own_runs):
+        assert info["neighbours"][0] == k, (k, info)
+        assert info["theta_source"] == "k-NN regression"
+        # the query is far closer to its own sequence than to any other (normalised units)
+        assert info["neighbour_distances"][0] < 0.8 * info["neighbour_distances"][1]
+        assert res.knn_distance == pytest.approx(info["neighbour_distances"][0])
+        assert not res.warnings
+
+
+def test_own_projection_reproduces_motion(synthetic, own_runs):
+    """With its own Theta the simulation retraces the sequence: the final 3D error (one rigid
+    alignment per sequence) is a few centimetres."""
+    _, motions, _ = synthetic
+    for k, (_, res, _, _, _) in enumerate(own_runs):
+        truth = motions[k].positions
+        err = sequence_errors(res.positions, truth)
+        # Theta is a 2-neighbour weighted mean and the body is rebuilt from the NRSfM bone
+        # lengths (a little off the training body): 5 cm MPJPE bounds it with room
+        assert err["mpjpe"] < 0.05, (k, err)
+
+
+def test_result_is_complete(synthetic, own_runs):
+    jm = synthetic[0]
+    tracks, res, info, timings, _ = own_runs[2]
+    F = tracks.n_frames
+    assert isinstance(res, Result) and res.n_frames == F and res.joints == sk.JOINTS
+    for name in ("positions", "q", "qdot", "torques", "contact_forces", "foot_forces",
+                 "lumbar_torque", "nrsfm_positions", "bone_lengths_nrsfm"):
+        assert np.isfinite(getattr(res, name)).all(), name
+    np.testing.assert_array_equal(res.torques[:, :6], 0.0)          # no root forces
+    assert set(np.unique(res.phases)) <= {0, 1} and res.phases[0] == 0 and res.phases[-1] == 1
+    assert res.contact_points == tuple(jm.anthropometry["contact_points"])
+    # per-foot GRF is the sum over that foot's contact points (same numbers summed)
+    left = [i for i, n in enumerate(res.contact_points) if n.startswith("l_")]
+    np.testing.assert_allclose(res.foot_forces[:, 0], res.contact_forces[:, left].sum(axis=1),
+                               rtol=1e-12, atol=1e-9)
+    # standing still: the feet carry the body weight on average (contact springs oscillate)
+    fz = res.foot_forces[..., 2].sum(axis=1)
+    assert 0.5 < fz.mean() / (res.body_mass * 9.81) < 1.5
+    np.testing.assert_allclose(res.e_lv, np.sum(res.lumbar_torque ** 2), rtol=1e-12)
+    # rigid bones after physics (the simulation's skeleton is rigid: round-off only)
+    pairs = np.array(sk.bone_index_pairs(sk.JOINTS))
+    L = np.linalg.norm(res.positions[:, pairs[:, 1]] - res.positions[:, pairs[:, 0]], axis=-1)
+    assert L.std(axis=0).max() < 1e-9
+    # the rough NRSfM motion is aligned frame by frame to the simulated one's joint mean
+    np.testing.assert_allclose(res.nrsfm_positions.mean(axis=1), res.positions.mean(axis=1),
+                               atol=1e-12)
+    assert res.bone_lengths_nrsfm.shape == (F, len(sk.BONES))
+    assert res.camera is not None and res.camera.model == "weak_perspective"
+    assert np.nanmedian(res.camera.residual_px) < 15.0
+    assert res.reprojection_px < 5.0          # noise-free projection of a model motion
+    assert res.body_height == pytest.approx(stature(np.median(res.bone_lengths_nrsfm, 0)),
+                                            rel=0.05)
+    for stage in ("nrsfm", "knn", "body", "simulation", "camera", "analysis", "total"):
+        assert timings[stage] >= 0 and timings[stage + "_cpu"] >= 0
+
+
+def test_result_round_trip(own_runs, tmp_path):
+    res = own_runs[0][1]
+    res = replace(res, warnings=("a warning",))
+    res.save_npz(tmp_path / "r.npz")
+    back = Result.load_npz(tmp_path / "r.npz")
+    assert back.warnings == ("a warning",)
+    np.testing.assert_array_equal(back.positions, res.positions)
+
+
+def test_run_steps_protocol(synthetic, own_runs):
+    jm, motions, _ = synthetic
+    tracks = own_runs[1][0]
+    items = list(run_steps(tracks, jm, camera_model="weak_perspective"))
+    assert isinstance(items[-1], Result)
+    steps = items[:-1]
+    assert all(isinstance(f, float) and isinstance(m, str) for f, m in steps)
+    fr = [f for f, _ in steps]
+    assert fr[0] >= 0 and fr[-1] == 1.0 and all(b >= a for a, b in zip(fr, fr[1:]))
+    seen = []
+    run(tracks, jm, progress=lambda f, m: seen.append(m), camera_model="weak_perspective")
+    assert seen[:-1] == [m for _, m in steps][:-1]        # the last one states the time
+    assert seen[-1].startswith("done in")
+    polls = [0]
+
+    def cancel():              # cancel at the third poll (inside the pipeline)
+        polls[0] += 1
+        return polls[0] >= 3
+    with pytest.raises(CancelledError):
+        run(tracks, jm, should_cancel=cancel, camera_model="weak_perspective")
+    assert polls[0] == 3
+
+
+def test_body_height_and_mass_scale_the_body(synthetic, own_runs):
+    jm = synthetic[0]
+    tracks = own_runs[0][0]
+    a = run(tracks, jm, body_height=1.6, body_mass=60.0, camera_model="weak_perspective")
+    b = run(tracks, jm, body_height=1.9, body_mass=90.0, camera_model="weak_perspective")
+    assert a.body_height == 1.6 and b.body_mass == 90.0
+    pairs = np.array(sk.bone_index_pairs(sk.JOINTS))
+
+    def lengths(r):
+        return np.linalg.norm(r.positions[0, pairs[:, 1]] - r.positions[0, pairs[:, 0]], axis=1)
+    # the reconstruction is scaled as a whole: bone-length ratio = height ratio (round-off)
+    np.testing.assert_allclose(lengths(b) / lengths(a), 1.9 / 1.6, rtol=1e-9)
+    # standing on the floor either way: heels and toes within 2 cm of z = 0 at the start
+    for r in (a, b):
+        feet = [sk.JOINT_INDEX[j] for j in ("l_heel", "l_toe", "r_heel", "r_toe")]
+        assert np.abs(r.positions[0, feet, 2]).max() < 0.05
+
+
+def test_clip_shorter_than_the_phases(synthetic, own_runs):
+    jm = synthetic[0]
+    short = own_runs[0][0].frames(0, 4)
+    with pytest.raises(InvalidValueError, match="4 frame.*need at least 5") as exc:
+        list(run_steps(short, jm))
+    assert exc.value.frame == 3
+
+
+def test_diverging_simulation_is_a_typed_error(synthetic, own_runs):
+    jm = synthetic[0]
+    # every training body starts 0.8 m inside the floor: every candidate falls through it
+    sunk = replace(jm, clearance=np.full(jm.n_sequences, -0.8))
+    with pytest.raises(SolverError, match="every Theta candidate") as exc:
+        run(own_runs[1][0], sunk, camera_model="weak_perspective")
+    assert exc.value.frame is not None and exc.value.frame >= 0
+    assert exc.value.path == own_runs[1][0].source
+
+
+def test_fallback_to_a_neighbour_is_reported(synthetic, own_runs):
+    jm = synthetic[0]
+    cl = jm.clearance.copy()
+    cl[0] = -3.0            # sequence 0's Theta is broken; the regression mixes it in
+    bad = replace(jm, clearance=cl)
+    info = {}
+    res = run(own_runs[1][0], bad, camera_model="weak_perspective", info=info)
+    assert info["neighbours"][:2] == [1, 0]
+    assert info["theta_source"].startswith("nearest neighbour 1")
+    assert any("diverged" in w and "nearest neighbour 1" in w for w in res.warnings)
+    assert np.isfinite(res.positions).all()
+
+
+def test_bad_arguments(synthetic, own_runs):
+    jm = synthetic[0]
+    tracks = own_runs[0][0]
+    with pytest.raises(ShapeError):
+        list(run_steps(np.zeros((10, 21, 2)), jm))
+    with pytest.raises(InvalidValueError, match="body mass"):
+        list(run_steps(tracks, jm, body_mass=0.0))
+    with pytest.raises(InvalidValueError, match="body height"):
+        list(run_steps(tracks, jm, body_height=7.0))
+    with pytest.raises(ModelFileError, match="category"):
+        list(run_steps(tracks, jm, category="walking"))
+    with pytest.raises(ModelFileError, match="not found"):
+        list(run_steps(tracks, "no_such_model_anywhere"))
+
+
+# ------------------------------------------------------------------ the bundled walking model
+@pytest.fixture(scope="module")
+def walking():
+    return JointModel.load("walking", category="walking")
+
+
+def test_pose2sim_balancing_warns_far_from_walking(walking, tmp_path):
+    """Real OpenPose tracks of single-leg balancing (not walking): a complete Result, and a
+    warning that the clip is far from the walking training set; the CLI writes its files."""
+    from core.__main__ import main
+    from core.io import read_tracks
+    tracks = read_tracks(TRACKS)
+    res = run(tracks, walking, body_height=1.75, body_mass=70.0)
+    assert res.n_frames == 100 and np.isfinite(res.positions).all()
+    assert res.knn_distance > walking.knn["warn_distance"]
+    assert any("far from the walking training set" in w for w in res.warnings)
+    assert res.camera is not None
+    out = tmp_path / "cli"
+    assert main(["run", str(TRACKS), "--model", "walking", "--height", "1.75", "--mass", "70",
+                 "--camera", "weak_perspective", "--out", str(out), "--quiet"]) == 0
+    stem = TRACKS.stem
+    for suffix in (".csv", "_coordinates.mot", "_forces.sto", "_grf.mot", ".npz",
+                   "_summary.json", "_run.json", "_torques.png", "_grf.png", "_camera.png",
+                   "_bone_lengths.png"):
+        assert (out / f"{stem}{suffix}").is_file(), suffix
+
+
+def test_heldout_cmu_walk(walking):
+    """A CMU gait cycle held out of the model (PCA refitted, its sequences dropped),
+    projected by a random weak-perspective camera: the physically simulated result is rigid
+    and on the ground, and its 3D error is reported next to the NRSfM stage's."""
+    from core.train import canonicalise, leave_out, load_clips
+    clips = load_clips(sorted((ROOT / "sample_data" / "mocap" / "walking").glob("*.npz")))
+    held = "07_01"
+    jm = leave_out(walking, clips, [held])
+    assert held not in jm.clips
+    seq = next(s for s in walking.sequences if s["clip"] == held)
+    motion = dict((c, m) for c, _, m, _ in clips)[held]
+    a, b = seq["frames"]
+    truth = canonicalise(motion.frames(a, b))
+    tracks, cam_frame, cams = _tracks(truth, seed=5)
+    res = run(tracks, jm, body_height=stature(np.median(_lengths(truth.positions), 0)),
+              camera_model="weak_perspective")
+    assert np.isfinite(res.positions).all()
+    final = sequence_errors(res.positions, truth.positions)
+    rough = sequence_errors(res.nrsfm_positions, truth.positions)
+    print(f"held-out {held}: paper error final {final['paper']:.3f} m, NRSfM "
+          f"{rough['paper']:.3f} m; MPJPE {final['mpjpe']:.3f} / {rough['mpjpe']:.3f} m")
+    pairs = np.array(sk.bone_index_pairs(sk.JOINTS))
+    L = np.linalg.norm(res.positions[:, pairs[:, 1]] - res.positions[:, pairs[:, 0]], axis=-1)
+    assert L.std(axis=0).max() < 1e-9
+    # the NRSfM stage is the paper's method before physics: well under half a metre MPJPE
+    assert rough["mpjpe"] < 0.25
+    # the final motion comes from other sequences' physics; bounded, not yet good (report)
+    assert final["mpjpe"] < 1.0
+
+
+def _lengths(pos):
+    pairs = np.array(sk.bone_index_pairs(sk.JOINTS))
+    return np.linalg.norm(pos[:, pairs[:, 1]] - pos[:, pairs[:, 0]], axis=-1)
+
+
+def test_inference_needs_numpy_only(tmp_path):
+    """The whole inference runs with scipy, scikit-learn and cvxpy unimportable."""
+    script = textwrap.dedent(f"""
+        import sys
+        BLOCKED = ("scipy", "sklearn", "cvxpy", "ezc3d")
+        class Blocker:
+            def find_spec(self, name, path=None, target=None):
+                if name.split(".")[0] in BLOCKED:
+                    raise ImportError(f"{{name}} is blocked (numpy-only inference)")
+                return None
+        sys.meta_path.insert(0, Blocker())
+        sys.path.insert(0, {str(ROOT)!r})
+        from core.io import read_tracks
+        from core.pipeline import run
+        tracks = read_tracks({str(TRACKS)!r}).frames(0, 30)
+        res = run(tracks, "walking", camera_model="auto")
+        assert res.n_frames == 30
+        bad = [m for m in sys.modules if m.split(".")[0] in BLOCKED]
+        assert not bad, bad
+        print("OK", res.knn_distance)
+    """)
+    p = tmp_path / "numpy_only.py"
+    p.write_text(script)
+    proc = subprocess.run([sys.executable, str(p)], capture_output=True, text=True,
+                          timeout=600)
+    assert proc.returncode == 0, proc.stderr[-3000:]
+    assert proc.stdout.startswith("OK")
+
+
+def test_long_clip_is_time_warped(synthetic):
+    """A clip twice as long as the training sequences (the same motion, slowed down) is
+    simulated over the training duration and warped onto the clip, with a warning."""
+    jm, motions, _ = synthetic
+    slow = motions[1].resample(2 * motions[1].fps)          # 19 frames ...
+    slow = replace(slow, fps=motions[1].fps)                # ... played at the same rate
+    tracks, _, _ = _tracks(slow, seed=1)
+    info = {}
+    res = run(tracks, jm, camera_model="weak_perspective", info=info)
+    assert info["timing"] == "warp" and res.n_frames == slow.n_frames
+    assert any("time-warped" in w for w in res.warnings)
+    assert np.isfinite(res.positions).all() and np.isfinite(res.foot_forces).all()
+    # real time is still available on request
+    res_rt = run(tracks, jm, camera_model="weak_perspective", timing="real", info=info)
+    assert info["timing"] == "real" and res_rt.n_frames == slow.n_frames
+
+
+def test_warp_simulation_scales_time():
+    """Warping a uniform motion onto twice the frames halves its velocities exactly and keeps
+    its start, end and phase switch at the same fraction of the clip."""
+    from core.physics import BodyModel
+    from core.physics.forces import SpringParams
+    from core.physics.simulate import SimulationResult
+    from core.pipeline import warp_simulation
+    jm = S.build()[0]
+    t = np.arange(11) / 10.0
+    rate = np.linspace(-1, 1, sk.N_DOF)
+    q = t[:, None] * rate
+    qd = np.broadcast_to(rate, q.shape).copy()
+    model = BodyModel.from_reference_pose(jm.reference_poses[0], 75.0)
+    sim = SimulationResult(t=t, q=q, qd=qd, model=model,
+                           springs=[SpringParams.zero(), SpringParams.zero()],
+                           phase_times=np.array([0.4]), contact=None)
+    w = warp_simulation(sim, 21, 10.0)
+    # linear interpolation of a linear function: exact up to round-off
+    np.testing.assert_allclose(w.q[[0, -1]], q[[0, -1]], atol=1e-12)
+    np.testing.assert_allclose(w.qd, np.broadcast_to(rate / 2.0, w.qd.shape), atol=1e-12)
+    np.testing.assert_allclose(np.gradient(w.q, 0.1, axis=0), w.qd, atol=1e-9)
+    np.testing.assert_allclose(w.phase_times, [0.8], atol=1e-12)
+    assert w.joint_positions().shape == (21, 21, 3)
