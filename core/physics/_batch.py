@@ -256,6 +256,7 @@ def fk(bd: BatchData, qT: np.ndarray, P=fresh) -> BState:
     R = P("R", (3, 3, NSEG + 1, B))
     R[:, :, NSEG] = eg.I3[:, :, None]
     AX = P("AX", (3, 3, NSEG, B))
+    AX.fill(0.0)  # slots a joint does not use stay 0 (x 0 below would keep NaN garbage)
     tmp1, tmp2 = P("fk1", sh), P("fk2", sh)
     for L, level in enumerate(RUNS):
         for rs, par, axes in level:

@@ -91,7 +91,8 @@ def scenario(run_blender, extension_zip, addon_inputs, tmp_path_factory):
     inject = [dict(kind="tracks", path=f["tracks"], label="tracks"),
               dict(kind="mocap", path=f["motion"], label="motion")]
     work = tmp_path_factory.mktemp("blender_extension")
-    batch = dict(tracks=f["tracks"], mocap=f["motion"], out=str(work / "batch_out"))
+    batch = dict(tracks=str(ROOT / "sample_data" / "tracks" / "cmu_115_06_moving_cam.csv"),
+                 model="lifting", frames="8:42", out=str(work / "batch_out"))
     config = dict(zip=str(extension_zip[0]), imports=imports, errors=errors, inject=inject,
                   batch=batch)
     result = run_blender(SCENARIOS / "extension_scenario.py", config, work)
@@ -317,5 +318,5 @@ def test_installed_batch_job_uses_the_installed_add_on(scenario):
     assert rep["rc"] == 0 and rep["after"]["enabled"]
     summary = json.loads((Path(scenario["_batch_out"]) / "summary.json").read_text())
     assert summary["addon_module"] == "bl_ext.user_default.monokinetics"
-    assert summary["tracks"]["collection"] == "walk_tracks"
+    assert summary["model"]["category"] == "lifting" and summary["result"]["frames"] == 34
     assert (Path(scenario["_batch_out"]) / "render.png").stat().st_size > 0

@@ -251,7 +251,8 @@ def main() -> None:
     if config.get("batch"):
         batch = __import__(MODULE + ".addon.batch", fromlist=["batch"])
         b = config["batch"]
-        rc = batch.main(["--tracks", b["tracks"], "--mocap", b["mocap"], "--out", b["out"],
+        rc = batch.main(["--tracks", b["tracks"], "--model", b["model"], "--height", "1.75",
+                         "--mass", "75", "--frames", b["frames"], "--out", b["out"],
                          "--resolution", "64x36"])
         result["batch_installed"] = dict(rc=rc, after=registered())
 
