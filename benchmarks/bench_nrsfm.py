@@ -87,20 +87,25 @@ def main() -> None:
           f"{100 * tracks.occlusion_fraction:.0f} % occluded")
 
     # -- 3 first, so that the sub-problems are timed at the solution's cameras -----------------
-    def cpu_time(**kw) -> float:
-        out = []
+    def clip_times(**kw) -> tuple:
+        """(process time, wall) per clip, each the minimum over ``repeat`` runs."""
+        cpu, wall = [], []
         for _ in range(repeat):
-            c0 = time.process_time()
+            c0, w0 = time.process_time(), time.perf_counter()
             reconstruct(tracks, model, **kw)
-            out.append(time.process_time() - c0)
-        return min(out)
+            cpu.append(time.process_time() - c0)
+            wall.append(time.perf_counter() - w0)
+        return min(cpu), min(wall)
 
     rec = reconstruct(tracks, model)
-    t_np = best_of(lambda: reconstruct(tracks, model), repeat)
-    t_cpu = cpu_time()
+    t_cpu, t_np = clip_times()
     # the paper's objective (Eq. 6 + ridge, no final camera prior) for the cvxpy comparison
     paper = reconstruct(tracks, model, final_camera_prior=0.0)
-    t_np_paper = best_of(lambda: reconstruct(tracks, model, final_camera_prior=0.0), repeat)
+    t_cpu_paper, t_np_paper = clip_times(final_camera_prior=0.0)
+    print(f"\nper clip ({tracks.n_frames} frames, {len(tracked)} joints, min of {repeat}): "
+          f"defaults {1e3 * t_cpu:.1f} ms process time / {1e3 * t_np:.1f} ms wall; paper's "
+          f"objective {1e3 * t_cpu_paper:.1f} ms process / {1e3 * t_np_paper:.1f} ms wall "
+          f"(target <= 50 ms)")
     tight = reconstruct(tracks, model, final_camera_prior=0.0, tol=1e-12, n_iter=500)
 
     prob, *_ = build_problem(tracks, model)
@@ -164,13 +169,15 @@ def main() -> None:
     if len(reached):
         t_ref = ref["times"][reached[0]]
         print(f"   cvxpy alternation reached the numpy objective (1e-6 rel.) after "
-              f"{reached[0]} iterations, {t_ref:.1f} s -> ratio {t_ref / t_np_paper:.0f}x")
+              f"{reached[0]} iterations, {t_ref:.1f} s -> ratio {t_ref / t_np_paper:.0f}x "
+              f"(wall; vs numpy process time {t_ref / t_cpu_paper:.0f}x)")
     else:
         t_ref = ref["seconds"]
         rel = (ref["objective"] - tight.objective) / tight.objective
         print(f"   cvxpy alternation after {ref['n_iter']} iterations ({t_ref:.1f} s): objective "
               f"{ref['objective']:.8f} ({rel:+.1e} rel. to numpy) -> ratio >= "
-              f"{t_ref / t_np_paper:.0f}x")
+              f"{t_ref / t_np_paper:.0f}x (wall; vs numpy process time "
+              f"{t_ref / t_cpu_paper:.0f}x)")
     per_it = np.diff(ref["times"]).mean() if len(ref["times"]) > 1 else float("nan")
     print(f"   (cvxpy: {per_it:.2f} s per alternation iteration)")
 

@@ -458,84 +458,113 @@ def refine_cameras(e: np.ndarray, c: np.ndarray, w2: np.ndarray, rot: np.ndarray
     the rows move as ``r_p <- r_p + r_p x w``; the Gauss-Newton model in ``(w, s)`` is then, per
     frame (half the gradient and Hessian), ``g_w = s sum_p (s C r_p - e_p) x r_p``,
     ``g_s = s quad - lin``, ``H_ww = -s^2 sum_p [r_p]x C [r_p]x``, ``H_ws = s sum_p C r_p x r_p``,
-    ``H_ss = quad`` with ``lin = <P R, E>``, ``quad = <P R C, P R>``.
+    ``H_ss = quad`` with ``lin = <P R, E>``, ``quad = <P R C, P R>`` (:func:`_camera_gn_terms`).
 
     With ``smooth = mu > 0`` the cost of frame ``i`` gains ``mu sum_n ||R_i - R_n||_F^2`` over
     its valid neighbours ``n = i +- 1`` (a temporal camera prior); frames are then updated in two
     colours (even, odd) with the other colour fixed, so the coupled cost decreases too.  A step is
     accepted per frame only where it lowers that frame's cost, so no cost ever increases.
+
+    The data terms of a step are evaluated once for all frames (a colour's update does not
+    change the other colour's data terms), and each colour's step is solved on its frames only.
     """
     F = len(s)
     if valid is None:
         valid = np.ones(F, dtype=bool)
-    colours = [valid] if smooth <= 0 else [valid & (np.arange(F) % 2 == 0),
-                                           valid & (np.arange(F) % 2 == 1)]
+    rot = np.array(rot, dtype=float)
+    s = np.array(s, dtype=float)
     eye4 = np.eye(4)
-    hess = np.empty((F, 4, 4))
-    grad = np.empty((F, 4))
-    for _ in range(n_steps):
-        moved = False
-        for colour in colours:
-            r12 = rot[:, :2]  # (F,2,3)
-            crt = r12 @ c  # rows (C r_p)^T, C symmetric
-            lin = (r12 * e).sum(axis=(1, 2))
-            quad = (crt * r12).sum(axis=(1, 2))
-            cost = w2 - 2.0 * s * lin + s * s * quad
-            sk = _skew(r12)  # (F,2,3,3)
-            kck = (sk @ c[:, None] @ sk).sum(axis=1)  # sum_p [r_p]x C [r_p]x
-            x_cr = (sk @ crt[..., None]).sum(axis=1)[..., 0]  # sum_p r_p x C r_p
-            x_e = (sk @ e[..., None]).sum(axis=1)[..., 0]  # sum_p r_p x e_p
-            hws = -s[:, None] * x_cr
-            grad[:, :3] = s[:, None] * hws + s[:, None] * x_e
-            grad[:, 3] = s * quad - lin
-            hess[:, :3, :3] = -(s * s)[:, None, None] * kck
-            hess[:, :3, 3] = hws
-            hess[:, 3, :3] = hws
-            hess[:, 3, 3] = quad
-            if smooth > 0:
-                nb, cnt = _neighbour_sums(rot, valid)
-                x = rot.transpose(0, 2, 1) @ nb
-                grad[:, 0] -= smooth * (x[:, 2, 1] - x[:, 1, 2])
-                grad[:, 1] -= smooth * (x[:, 0, 2] - x[:, 2, 0])
-                grad[:, 2] -= smooth * (x[:, 1, 0] - x[:, 0, 1])
-                for a in range(3):
-                    hess[:, a, a] += 2.0 * smooth * cnt
-                cost = cost - 2.0 * smooth * (rot * nb).sum(axis=(1, 2))
+    if smooth <= 0:
+        # frames are independent: a frame whose step was rejected would get the same step
+        # again, so every later step only visits the frames that moved (same result, cheaper)
+        act = np.flatnonzero(valid)
+        for _ in range(n_steps):
+            if not len(act):
+                break
+            e_a, c_a, w2_a, r_a, s_a = e[act], c[act], w2[act], rot[act], s[act]
+            cost, grad, hess = _camera_gn_terms(e_a, c_a, w2_a, r_a, s_a)
             h = hess + (1e-12 + 1e-9 * np.trace(hess, axis1=1, axis2=2))[:, None, None] * eye4
             step = -np.linalg.solve(h, grad[..., None])[..., 0]
-            rot_new = rot @ _rodrigues(step[:, :3])
-            s_new = np.abs(s + step[:, 3])
-            cost_new = _camera_cost(e, c, w2, rot_new, s_new)
+            rot_new = r_a @ _rodrigues(step[:, :3])
+            s_new = np.abs(s_a + step[:, 3])
+            better = _camera_cost(e_a, c_a, w2_a, rot_new, s_new) < cost
+            act = act[better]
+            rot[act] = rot_new[better]
+            s[act] = s_new[better]
+        return rot, s
+    colours = [
+        np.flatnonzero(valid & (np.arange(F) % 2 == 0)),
+        np.flatnonzero(valid & (np.arange(F) % 2 == 1))]
+    colours = [ix for ix in colours if len(ix)]
+    sub = [(ix, e[ix], c[ix], w2[ix]) for ix in colours]
+    for _ in range(n_steps):
+        moved = False
+        cost_all, grad_all, hess_all = _camera_gn_terms(e, c, w2, rot, s)
+        for ix, e_c, c_c, w2_c in sub:
+            cost, grad, hess = cost_all[ix], grad_all[ix], hess_all[ix]
+            r_c = rot[ix]
+            if smooth > 0:
+                nb, cnt = _neighbour_sums(rot, valid)
+                nb, cnt = nb[ix], cnt[ix]
+                x = r_c.transpose(0, 2, 1) @ nb
+                grad[:, :3] += smooth * _axial(x)  # = -(x_21 - x_12, x_02 - x_20, x_10 - x_01)
+                hess[:, _D3, _D3] += (2.0 * smooth * cnt)[:, None]
+                cost = cost - 2.0 * smooth * (r_c * nb).sum(axis=(1, 2))
+            h = hess + (1e-12 + 1e-9 * np.trace(hess, axis1=1, axis2=2))[:, None, None] * eye4
+            step = -np.linalg.solve(h, grad[..., None])[..., 0]
+            rot_new = r_c @ _rodrigues(step[:, :3])
+            s_new = np.abs(s[ix] + step[:, 3])
+            cost_new = _camera_cost(e_c, c_c, w2_c, rot_new, s_new)
             if smooth > 0:
                 cost_new = cost_new - 2.0 * smooth * (rot_new * nb).sum(axis=(1, 2))
-            better = (cost_new < cost) & colour
+            better = cost_new < cost
             if better.any():
                 moved = True
-                rot = np.where(better[:, None, None], rot_new, rot)
-                s = np.where(better, s_new, s)
+                upd = ix[better]
+                rot[upd] = rot_new[better]
+                s[upd] = s_new[better]
         if not moved:
             break
     return rot, s
 
 
+_D3 = np.arange(3)
+# Levi-Civita symbol and the map (sum_p r_p r_p^T) (x) C -> sum_p [r_p]x C [r_p]x, as an
+# (81, 9) matrix: ([a]x C [a]x)_il = eps_imj eps_knl a_m a_n C_jk
+_EPS = np.zeros((3, 3, 3))
+_EPS[0, 1, 2] = _EPS[1, 2, 0] = _EPS[2, 0, 1] = 1.0
+_EPS[0, 2, 1] = _EPS[2, 1, 0] = _EPS[1, 0, 2] = -1.0
+_KCK = np.einsum("imj,knl->mnjkil", _EPS, _EPS).reshape(81, 9)
+
+
+def _axial(m: np.ndarray) -> np.ndarray:
+    """(N, 3) ``eps_imj M_mj``: ``(M_12 - M_21, M_20 - M_02, M_01 - M_10)``."""
+    return m[:, (1, 2, 0), (2, 0, 1)] - m[:, (2, 0, 1), (1, 2, 0)]
+
+
 def _camera_gn_terms(e: np.ndarray, c: np.ndarray, w2: np.ndarray, rot: np.ndarray,
                      s: np.ndarray) -> Tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Per-frame cost, half gradient (F, 4) and Gauss-Newton half Hessian (F, 4, 4) of the
-    camera sub-problem in the chart of :func:`refine_cameras`."""
+    camera sub-problem in the chart of :func:`refine_cameras`.
+
+    Everything depends on the rows only through ``O = sum_p r_p r_p^T`` and ``R_12^T E``:
+    ``sum_p r_p x C r_p = axial(O C)``, ``sum_p r_p x e_p = axial(R_12^T E)``,
+    ``quad = tr(O C)`` and ``sum_p [r_p]x C [r_p]x`` is linear in ``O (x) C``."""
     F = len(s)
     r12 = rot[:, :2]
-    crt = r12 @ c
-    lin = (r12 * e).sum(axis=(1, 2))
-    quad = (crt * r12).sum(axis=(1, 2))
+    o = r12.transpose(0, 2, 1) @ r12  # (F,3,3) sum_p r_p r_p^T
+    oc = o @ c
+    re = r12.transpose(0, 2, 1) @ e  # (F,3,3) sum_p r_p e_p^T
+    lin = np.trace(re, axis1=1, axis2=2)
+    quad = np.trace(oc, axis1=1, axis2=2)
     cost = w2 - 2.0 * s * lin + s * s * quad
-    sk = _skew(r12)
-    kck = (sk @ c[:, None] @ sk).sum(axis=1)
-    x_cr = (sk @ crt[..., None]).sum(axis=1)[..., 0]
-    x_e = (sk @ e[..., None]).sum(axis=1)[..., 0]
+    kck = ((o.reshape(F, 9, 1) * c.reshape(F, 1, 9)).reshape(F, 81) @ _KCK).reshape(F, 3, 3)
+    x_cr = _axial(oc)
+    x_e = _axial(re)
     hws = -s[:, None] * x_cr
     grad = np.empty((F, 4))
     hess = np.empty((F, 4, 4))
-    grad[:, :3] = s[:, None] * hws + s[:, None] * x_e
+    grad[:, :3] = s[:, None] * (hws + x_e)
     grad[:, 3] = s * quad - lin
     hess[:, :3, :3] = -(s * s)[:, None, None] * kck
     hess[:, :3, 3] = hws
@@ -699,8 +728,16 @@ def flipped_cameras(rot: np.ndarray, c: np.ndarray) -> np.ndarray:
     image in that plane: for a flat shape both fit equally, for a nearly flat one they are the two
     local minima of the camera sub-problem.  Returns rotations (F, 3, 3).
     """
-    _, vec = np.linalg.eigh(c)
-    n = vec[:, :, 0]
+    return _reflect(rot, _plane_normals(c))
+
+
+def _plane_normals(c: np.ndarray) -> np.ndarray:
+    """(F, 3) normals of the best-fitting planes (least eigenvectors of ``C``)."""
+    return np.linalg.eigh(c)[1][:, :, 0]
+
+
+def _reflect(rot: np.ndarray, n: np.ndarray) -> np.ndarray:
+    """``P R H`` with ``H = I - 2 n n^T``, completed to a rotation (see :func:`flipped_cameras`)."""
     h = np.eye(3) - 2.0 * n[:, :, None] * n[:, None, :]
     r2 = rot[:, :2] @ h
     return np.concatenate([r2, np.cross(r2[:, 0], r2[:, 1])[:, None]], axis=1)
@@ -765,7 +802,8 @@ def camera_candidates(e: np.ndarray, c: np.ndarray, w2: np.ndarray, valid: np.nd
         gain = np.where(trace < 2.0, gain, -1.0)
         picks.append(np.argmax(gain, axis=1))
     starts = [grid[p] for p in picks] + [init_cameras(e, c)[0]]
-    starts = starts + [flipped_cameras(r, c) for r in starts]
+    normals = _plane_normals(c)
+    starts = starts + [_reflect(r, normals) for r in starts]
     # all starts of all frames refined in one batch of M F "frames" (numpy overhead, not
     # arithmetic, dominates these 3x3 problems)
     M, F = len(starts), len(e)
@@ -841,7 +879,8 @@ def smooth_initial_cameras(prob: Problem, weights: np.ndarray
 
 
 def solve_kron(prob: Problem, mblk: np.ndarray, rhs: np.ndarray, damp: float = 0.0, *,
-               direct_max: int = 160, rtol: float = 1e-11) -> np.ndarray:
+               direct_max: int = 160, rtol: float = 1e-11,
+               x0: Optional[np.ndarray] = None) -> np.ndarray:
     """Solve ``(sum_i (B_i^T B_i) (x) M_i + lambda (B^T B) (x) I + damp diag) x = rhs``.
 
     ``mblk`` (F, k, k) holds the symmetric per-frame blocks ``M_i``; ``x`` and ``rhs`` are
@@ -851,6 +890,7 @@ def solve_kron(prob: Problem, mblk: np.ndarray, rhs: np.ndarray, damp: float = 0
     ``B^T (M_i (B X)_i)`` plus the ridge, O(f b k + f k^2); the preconditioner is the
     block-diagonal part (one k x k block per DCT basis; exact if every ``M_i`` were equal, as
     the columns of ``B`` are orthogonal).  Falls back to the direct solve if CG stalls.
+    ``x0`` (optional) warm-starts CG (the stopping test, ``||r|| <= rtol ||rhs||``, is the same).
     """
     F, k = mblk.shape[:2]
     b = prob.n_bases
@@ -878,12 +918,17 @@ def solve_kron(prob: Problem, mblk: np.ndarray, rhs: np.ndarray, damp: float = 0
     ridge_d = (lam * btb_d)[:, None]
     shift = damp * diag + 1e-12 * (1.0 + diag.mean())
 
+    basis_t = np.ascontiguousarray(basis.T)
+    # ridge and shift folded into one diagonal when B^T B is diagonal (the DCT basis)
+    diag_add = (ridge_d * np.ones((1, k))).reshape(-1) + shift if btb_is_diag else shift
+
     def matvec(x: np.ndarray) -> np.ndarray:
         xm = x.reshape(b, k)
         al = basis @ xm  # (F, k)
-        y = basis.T @ np.einsum("fab,fb->fa", mblk, al)
-        y = y + (ridge_d * xm if btb_is_diag else lam * (prob.btb @ xm))
-        return y.reshape(-1) + shift * x
+        y = basis_t @ np.matmul(mblk, al[:, :, None])[:, :, 0]
+        if not btb_is_diag:
+            y = y + lam * (prob.btb @ xm)
+        return y.reshape(-1) + diag_add * x
 
     pblk = pblk.copy()
     pblk[:, np.arange(k), np.arange(k)] += shift.reshape(b, k)
@@ -895,14 +940,14 @@ def solve_kron(prob: Problem, mblk: np.ndarray, rhs: np.ndarray, damp: float = 0
     def precond(r: np.ndarray) -> np.ndarray:
         return (pinv @ r.reshape(b, k, 1)).reshape(-1)
 
-    x = precond(rhs)
+    x = precond(rhs) if x0 is None else np.array(x0, dtype=float).reshape(-1)
     r = rhs - matvec(x)
     z = precond(r)
     p = z.copy()
     rz = float(r @ z)
-    stop = rtol * float(np.linalg.norm(rhs)) + 1e-300
+    stop2 = (rtol * float(np.linalg.norm(rhs)) + 1e-300) ** 2
     for _ in range(4 * b * k):
-        if np.linalg.norm(r) <= stop:
+        if float(r @ r) <= stop2:
             return x
         ap = matvec(p)
         pap = float(p @ ap)
@@ -915,13 +960,16 @@ def solve_kron(prob: Problem, mblk: np.ndarray, rhs: np.ndarray, damp: float = 0
         rz_new = float(r @ z)
         p = z + (rz_new / rz) * p
         rz = rz_new
-    if np.linalg.norm(r) <= 1e3 * stop:
+    if float(r @ r) <= 1e6 * stop2:
         return x
     return direct()
 
 
-def weights_step(prob: Problem, rot: np.ndarray, s: np.ndarray) -> np.ndarray:
-    """``D`` for fixed cameras: the ridge least squares in vec(D) (Kronecker normal equations)."""
+def weights_step(prob: Problem, rot: np.ndarray, s: np.ndarray,
+                 x0: Optional[np.ndarray] = None) -> np.ndarray:
+    """``D`` for fixed cameras: the ridge least squares in vec(D) (Kronecker normal equations).
+
+    ``x0`` (optional, b x k): a warm start for the iterative solve (e.g. the previous ``D``)."""
     F, k1 = prob.qc.shape[:2]
     k, b = k1 - 1, prob.n_bases
     cam = s[:, None, None] * rot[:, :2]  # (F,2,3)
@@ -931,7 +979,9 @@ def weights_step(prob: Problem, rot: np.ndarray, s: np.ndarray) -> np.ndarray:
     hblk = gf @ gf.transpose(0, 2, 1)  # (F,k,k)
     hv = (gf @ y[:, :, None])[..., 0]  # (F,k)
     rhs = (prob.basis.T @ hv).reshape(-1)
-    sol = solve_kron(prob, hblk, rhs)
+    if x0 is not None and np.shape(x0) != (b, k):
+        x0 = None
+    sol = solve_kron(prob, hblk, rhs, x0=x0)
     return sol.reshape(b, k)
 
 
@@ -979,6 +1029,8 @@ def polish(prob: Problem, rot: np.ndarray, s: np.ndarray, weights: np.ndarray, *
     k, b = k1 - 1, prob.n_bases
     valid = prob.valid
     qflat = prob.qc.reshape(F, k1, -1)
+    # (F, J, 3k) base poses, so that x_il = S~_i Q~_il^T is one (3 x J)(J x 3k) product per frame
+    q_jl = np.ascontiguousarray(prob.qc[:, 1:].transpose(0, 3, 1, 2).reshape(F, -1, 3 * k))
     obj = objective(prob, rot, s, weights, smooth)[0]
     damp = 1e-4
     converged = False
@@ -1004,7 +1056,7 @@ def polish(prob: Problem, rot: np.ndarray, s: np.ndarray, weights: np.ndarray, *
         gf = gq[:, 1:]
         h_blk = gf @ gf.transpose(0, 2, 1)  # (F,k,k)
         g_al = -(gf @ resid[:, :, None])[..., 0]  # (F,k)
-        x_il = shp[:, None] @ prob.qc[:, 1:].transpose(0, 1, 3, 2)  # (F,k,3,3)
+        x_il = (shp @ q_jl).reshape(F, 3, k, 3).transpose(0, 2, 1, 3)  # (F,k,3,3)
         y_a = jm.transpose(0, 1, 3, 2) @ cam[:, None]  # (F,4,3,3)
         u_blk = -(y_a.reshape(F, 4, 9) @ x_il.reshape(F, k, 9).transpose(0, 2, 1))  # (F,4,k)
         g_d = (prob.basis.T @ g_al + prob.ridge * (prob.btb @ weights)).reshape(-1)
@@ -1020,15 +1072,16 @@ def polish(prob: Problem, rot: np.ndarray, s: np.ndarray, weights: np.ndarray, *
         while True:
             a_d = a_blk + damp * (np.trace(a_blk, axis1=1, axis2=2) / 4.0 + 1e-12)[:, None,
                                                                                    None] * eye4
-            a_inv = np.linalg.inv(a_d)
-            au = a_inv @ u_blk  # (F,4,k)
+            # A^-1 [U, g] in one batched solve (no explicit inverse)
+            sol4 = np.linalg.solve(a_d, np.concatenate([u_blk, g_th[:, :, None]], axis=2))
+            au, a_g = sol4[:, :, :k], sol4[:, :, k]  # (F,4,k), (F,4)
             z = u_blk.transpose(0, 2, 1) @ au  # (F,k,k)
             v = (au.transpose(0, 2, 1) @ g_th[:, :, None])[..., 0]  # (F,k)
             rhs = -g_d + (prob.basis.T @ v).reshape(-1)
-            dx = solve_kron(prob, h_blk - z, rhs, damp, rtol=1e-8)
+            dx = solve_kron(prob, h_blk - z, rhs, damp, rtol=1e-6)
             d_w = dx.reshape(b, k)
             d_al = prob.basis @ d_w
-            d_th = -(a_inv @ (g_th + (u_blk @ d_al[:, :, None])[..., 0])[:, :, None])[..., 0]
+            d_th = -(a_g + (au @ d_al[:, :, None])[..., 0])
             d_th[~valid] = 0.0
             rot_n = rot @ _rodrigues(d_th[:, :3])
             s_n = np.abs(s + d_th[:, 3])
@@ -1086,7 +1139,7 @@ def solve_from(prob: Problem, weights0: np.ndarray, *, n_iter: int = 100, tol: f
     for it in range(1, n_iter + 1):
         if should_cancel is not None and should_cancel():
             raise CancelledError("reconstruction cancelled")
-        weights = weights_step(prob, rot, s)
+        weights = weights_step(prob, rot, s, x0=weights)
         rot, s = camera_step(prob, weights, rot, s, n_steps=1 if smooth > 0 else 2,
                              smooth=smooth)
         new = objective(prob, rot, s, weights, smooth)[0]
@@ -1305,7 +1358,7 @@ def reconstruct(
             for done_it in range(1, n_alt + 1):
                 rot, sc = camera_step(prob, w, rot, sc, n_steps=camera_substeps,
                                       smooth=mu_final, chain=n_alt > int(final_prior_iter))
-                w = weights_step(prob, rot, sc)
+                w = weights_step(prob, rot, sc, x0=w)
                 if n_alt > int(final_prior_iter):
                     cur = objective(prob, rot, sc, w, mu_final)[0]
                     if prev - cur <= 1e-4 * prev:
