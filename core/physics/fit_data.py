@@ -9,6 +9,17 @@
   an inertial frame, so the dynamics and the ground reaction forces are unchanged; the
   model's ground (Eq. 8) is at rest, hence the change.
 * :func:`plate_forces_at_frames` -- force-plate samples averaged over each frame's interval.
+* :func:`plate_wrenches` -- the measured plate forces as external wrenches on the feet (for
+  inverse dynamics driven by the plates, the reference check of the validation).
+
+Time base of the plates: :class:`~core.types.ForcePlate` sample 0 is at frame 0 of the *trial*
+the plates came with, and :meth:`Motion3D.frames` keeps the plates whole.  So the functions
+that pair plate samples with frames take the whole trial and an explicit frame range
+``frames=(a, b)``; passing a clip instead pairs the clip's frame 0 with the trial's frame 0.
+(That mistake made the validation's plate-driven inverse dynamics of the OpenSim walk look
+broken -- knee r = 0.28, a 3.4 N m/kg offset: the plates were 37 frames early, and on the
+treadmill-corrected walk their centres of pressure 0.69 m behind the feet.)  Likewise
+:func:`treadmill_to_overground` must be given the whole trial.
 * :func:`curve_agreement`, :func:`grf_peaks` -- correlation, RMSE and peak errors.
 """
 from __future__ import annotations
@@ -20,6 +31,7 @@ import numpy as np
 
 from ..errors import InvalidValueError, ShapeError
 from ..types import ForcePlate, Motion3D
+from .dynamics import point_wrenches
 
 FOOT_POINTS = ("l_heel", "l_toe", "r_heel", "r_toe")
 
@@ -135,14 +147,28 @@ def treadmill_to_overground(motion: Motion3D, velocity: Optional[Sequence[float]
     return replace(motion, positions=pos, force_plates=plates), vel
 
 
-def plate_forces_at_frames(motion: Motion3D) -> Dict[str, np.ndarray]:
+def _frame_range(motion: Motion3D, frames: Optional[Tuple[int, int]]) -> Tuple[int, int]:
+    if frames is None:
+        return 0, motion.n_frames
+    a, b = (int(v) for v in frames)
+    if not 0 <= a < b <= motion.n_frames:
+        raise InvalidValueError(f"frame range {a}-{b} is not within the trial's "
+                                f"{motion.n_frames} frames", path=motion.source or None,
+                                frame=a if not 0 <= a < motion.n_frames else b)
+    return a, b
+
+
+def plate_forces_at_frames(motion: Motion3D, frames: Optional[Tuple[int, int]] = None
+                           ) -> Dict[str, np.ndarray]:
     """Force of every plate averaged over each frame's interval ``[t - dt/2, t + dt/2)``,
-    (F, 3) per plate name (plate sample 0 at the motion's frame 0)."""
+    (b - a, 3) per plate name, for frames ``a:b`` (default: all) of the whole trial
+    ``motion`` (plate sample 0 at its frame 0; see the module docstring)."""
     out = {}
-    F = motion.n_frames
+    a0, b0 = _frame_range(motion, frames)
+    F = b0 - a0
     for i, fp in enumerate(motion.force_plates):
         t = fp.time
-        edges = (np.arange(F + 1) - 0.5) / motion.fps
+        edges = (a0 + np.arange(F + 1) - 0.5) / motion.fps
         idx = np.searchsorted(t, edges)
         f = np.full((F, 3), np.nan)
         for k in range(F):
@@ -151,6 +177,38 @@ def plate_forces_at_frames(motion: Motion3D) -> Dict[str, np.ndarray]:
                 f[k] = fp.force[a:min(b, len(t))].mean(axis=0)
         out[fp.name or f"plate{i}"] = f
     return out
+
+
+def plate_wrenches(model, motion: Motion3D, frames: Optional[Tuple[int, int]] = None,
+                   side_of=None) -> np.ndarray:
+    """The measured plate forces as external wrenches (b - a, 13, 6) about the world origin
+    (moment, force; the layout of :func:`core.physics.dynamics.point_wrenches`) on the feet,
+    for frames ``a:b`` (default: all) of the whole trial ``motion``.
+
+    Each plate's force acts at its centre of pressure (samples linearly interpolated at the
+    frame times; NaN centres of an unloaded plate count as zero force), plus its free moment.
+    A plate belongs to the foot its name starts with (``"r..."`` right, otherwise left) unless
+    ``side_of(plate) -> "r" | "l"`` says otherwise.  Frame ``k`` is at time ``k / fps`` on the
+    plates' clock (sample 0 at the trial's frame 0).
+    """
+    a0, b0 = _frame_range(motion, frames)
+    t = (a0 + np.arange(b0 - a0)) / motion.fps
+    W = np.zeros((b0 - a0, 13, 6))
+    for fp in motion.force_plates:
+        side = side_of(fp) if side_of is not None else (
+            "r" if fp.name.lower().startswith("r") else "l")
+        seg = model.segment_names.index(f"{side}_foot")
+        loaded = np.isfinite(fp.cop).all(axis=1) & np.isfinite(fp.force).all(axis=1)
+
+        def interp(x):
+            x = np.where(loaded[:, None], x, 0.0)
+            return np.stack([np.interp(t, fp.time, x[:, i]) for i in range(3)], axis=1)
+
+        f, c, mo = interp(fp.force), interp(fp.cop), interp(np.nan_to_num(fp.moment))
+        w = point_wrenches(c[:, None], f[:, None], np.array([seg]))
+        w[:, seg, :3] += mo
+        W += w
+    return W
 
 
 def curve_agreement(model: np.ndarray, reference: np.ndarray,

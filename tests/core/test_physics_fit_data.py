@@ -109,3 +109,62 @@ def test_curve_agreement_and_peaks_by_hand():
     np.testing.assert_allclose([p["first_reference"], p["second_reference"]], [10, 12])
     np.testing.assert_allclose([p["first_rel_error"], p["second_rel_error"]],
                                [-0.2, 0.25], atol=1e-12)
+
+
+def _subject01_cycle():
+    from core.physics import BodyModel
+    from core.physics.fit import prepare_target
+    from core.segmentation import gait_cycles
+    motion, _ = treadmill_to_overground(Motion3D.load_npz(TREADMILL))
+    a, b = gait_cycles(motion, "r")[0]
+    model = BodyModel.from_motion(motion, body_mass=72.6)
+    q, qd, qdd, _, _ = prepare_target(model, motion.frames(a, b))
+    return motion, model, a, b, q, qd, qdd
+
+
+def test_inverse_dynamics_driven_by_the_plates_reproduces_the_reference():
+    """Our RNEA of the OpenSim walk with the measured plates as external wrenches matches
+    OpenSim's own inverse dynamics (Gait10dof18musc) -- checks the plates' frame, sign,
+    centre of pressure, time base and the treadmill change together.  (With the plates of the
+    clip's frame 0 instead of the trial's -- the old bug -- knee r was 0.28.)"""
+    from core.io.opensim import read_opensim_table
+    from core.physics.dynamics import inverse_dynamics
+    from core.physics.fit_data import plate_wrenches
+    motion, model, a, b, q, qd, qdd = _subject01_cycle()
+    W = plate_wrenches(model, motion, (a, b))
+    assert W.shape == (b - a, 13, 6)
+    tau = inverse_dynamics(model, q, qd, qdd, f_ext=W)
+    # the plates carry the body: little is left for (non-existent) root forces
+    bw = 72.6 * 9.81
+    assert np.sqrt(np.mean(tau[:, :3] ** 2)) < 0.05 * bw
+    assert np.sqrt(np.mean(tau[:, 3:6] ** 2)) < 30.0                       # N m
+    ref = read_opensim_table(TREADMILL.parent / "Gait10dof18musc" / "subject01_walk_ID.sto")
+    for dof, col, sign in (("thigh.flexion", "hip_flexion_{s}_moment", 1.0),
+                           ("shank.flexion", "knee_angle_{s}_moment", -1.0),
+                           ("foot.flexion", "ankle_angle_{s}_moment", 1.0)):
+        for s in ("r", "l"):
+            mod = tau[:, model.dof_index(f"{s}_{dof}")] / 72.6
+            rf = sign * ref.column(col.format(s=s))[a:b] / 72.6
+            agr = curve_agreement(mod, rf)
+            assert agr["r"] > 0.85 and agr["rmse"] < 0.3, (s, dof, agr)
+
+
+def test_plate_functions_take_the_trial_and_a_frame_range():
+    from core.physics.fit_data import plate_wrenches
+    motion, model, a, b, *_ = _subject01_cycle()
+    whole = plate_forces_at_frames(motion)
+    part = plate_forces_at_frames(motion, (a, b))
+    for k in whole:
+        np.testing.assert_array_equal(part[k], whole[k][a:b])
+    np.testing.assert_allclose(plate_wrenches(model, motion, (a, b)),
+                               plate_wrenches(model, motion)[a:b], atol=1e-9)
+    # the total vertical plate force is on the feet only, and equals the plates' sum
+    W = plate_wrenches(model, motion, (a, b))
+    feet = [model.segment_names.index(f) for f in ("l_foot", "r_foot")]
+    others = [i for i in range(13) if i not in feet]
+    assert np.all(W[:, others] == 0.0)
+    np.testing.assert_allclose(W[:, feet, 5].sum(axis=1),
+                               sum(p[:, 2] for p in part.values()), rtol=0.05, atol=20.0)
+    for bad in ((b, a), (-1, 10), (0, motion.n_frames + 1)):
+        with pytest.raises(InvalidValueError, match="frame range"):
+            plate_forces_at_frames(motion, bad)
