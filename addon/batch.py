@@ -171,6 +171,10 @@ def build_parser() -> argparse.ArgumentParser:
     ap.add_argument("--fps", type=_bounded(1.0, 1000.0, "Hz"), default=None,
                     help="frame rate for formats without one (OpenPose, COCO, DeepLabCut); "
                          "overrides the file's otherwise")
+    ap.add_argument("--theta-choice", choices=("best", "first"), default="best",
+                    help="best (default): simulate the k-NN regression and every neighbour's "
+                         "physical parameters and keep the closest to the clip's NRSfM; first: "
+                         "the paper's regression only (faster)")
     ap.add_argument("--show-nrsfm", action="store_true",
                     help="also render the grey NRSfM skeleton (always in the .blend)")
     ap.add_argument("--stem", default="result", help="file stem of the exports (default result)")
@@ -756,7 +760,8 @@ def run(args: argparse.Namespace) -> dict:
     model = args.model
     jm = pipeline.load_model(model)
     result = pipeline.run(tracks, jm, body_height=args.height, body_mass=args.mass,
-                          progress=progress, timings=timings, info=info)
+                          theta_choice=args.theta_choice, progress=progress, timings=timings,
+                          info=info)
     seconds["pipeline"] = time.perf_counter() - t
     for stage in pipeline.STAGES:
         seconds[f"pipeline.{stage}"] = timings.get(stage, float("nan"))

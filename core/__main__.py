@@ -88,7 +88,7 @@ def _run(args: argparse.Namespace) -> int:
 
     result = run(tracks, args.model, progress=progress, body_height=args.height,
                  body_mass=args.mass, n_neighbors=args.neighbors, camera_model=args.camera,
-                 timings=timings, info=info)
+                 theta_choice=args.theta_choice, timings=timings, info=info)
     out = Path(args.out)
     stem = args.stem or Path(args.tracks).stem
     paths = {k: str(v) for k, v in export_all(result, out, stem=stem).items()}
@@ -238,6 +238,10 @@ def main(argv: Optional[Sequence[str]] = None) -> int:
     rn.add_argument("--camera", default="auto",
                     choices=("auto", "weak_perspective", "perspective"))
     rn.add_argument("--neighbors", type=int, help="k of the k-NN (default: the model's)")
+    rn.add_argument("--theta-choice", choices=("best", "first"), default="best",
+                    help="best (default): simulate the k-NN regression and every neighbour's "
+                         "Theta, keep the closest to the clip's NRSfM; first: the paper's "
+                         "regression only (k times faster)")
     rn.add_argument("--no-plots", action="store_true")
     rn.add_argument("--quiet", action="store_true", help="no progress lines")
     args = ap.parse_args(argv)

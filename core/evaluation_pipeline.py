@@ -161,6 +161,8 @@ class PipelineEvalSettings:
     effort_cameras : random static cameras per lift for E_lv.
     effort_mocap_fit : fit Theta to the mocap of every E_lv lift (:func:`core.train.fit_sequence`).
     timing_frames, timing_repeats : the speed measurement (clip length, repeats).
+    theta_choice : the pipeline's ``theta_choice`` (``"best"``: the candidate closest to the
+        clip's NRSfM; ``"first"``: the paper's k-NN regression).
     run_timeout_s : CPU seconds after which one pipeline run is stopped and counted as failed
         (``timeout``): a stiff regressed Theta can make the simulation crawl for minutes before
         it fails (None: no limit).
@@ -183,7 +185,8 @@ class PipelineEvalSettings:
     effort_mocap_fit: bool = True
     timing_frames: int = 100
     timing_repeats: int = 3
-    run_timeout_s: Optional[float] = 30.0
+    theta_choice: str = "best"
+    run_timeout_s: Optional[float] = 60.0
 
     @classmethod
     def quick(cls, **changes) -> "PipelineEvalSettings":
@@ -388,6 +391,7 @@ def _run_one(tracks, truth_world: np.ndarray, truth_cam: np.ndarray, jm: JointMo
         rec = reconstruct(tracks, jm.motion_model, **opts)
         res = run(tracks, jm, body_height=body_height, body_mass=body_mass,
                   camera_model=st.camera_model, nrsfm_options=st.nrsfm_options, info=info,
+                  theta_choice=st.theta_choice,
                   timings=tim, should_cancel=over_budget)
     except CancelledError:
         if not timed_out[0]:
@@ -768,6 +772,7 @@ def _timing(jm: JointModel, clips, tests: List[_TestSeq], st: PipelineEvalSettin
             run(tracks, jm, body_height=_height_of(pos), body_mass=float(st.body_mass or
                                                                          jm.body_mass),
                 camera_model=st.camera_model, nrsfm_options=st.nrsfm_options, timings=tim,
+                theta_choice=st.theta_choice,
                 info=info, should_cancel=over)
         except (MonoKineticsError, CancelledError) as exc:
             rows.append({"failed": f"{type(exc).__name__}: {exc}"})
@@ -1235,6 +1240,9 @@ def main(argv: Optional[Sequence[str]] = None) -> int:
                     help="skip the Eq. 10 fit of the E_lv lifts' mocap")
     ap.add_argument("--body-height", choices=("truth", "model"), default="truth")
     ap.add_argument("--include-synthetic", action="store_true")
+    ap.add_argument("--theta-choice", choices=("best", "first"), default="best",
+                    help="best: simulate the regression and every neighbour, keep the one "
+                         "closest to the clip's NRSfM; first: the paper's regression only")
     ap.add_argument("--quick", action="store_true",
                     help="3 sequences, one seed, noise 0/20 %%, occlusion 0/40 %%, 3 camera "
                          "paths, 2 subject01 cameras, 1 E_lv camera, no mocap fit")
@@ -1247,6 +1255,7 @@ def main(argv: Optional[Sequence[str]] = None) -> int:
         files = sorted(p for p in args.data.iterdir() if p.suffix.lower() in MOTION_SUFFIXES)
         clips = load_clips(files)
         kw = dict(seeds=tuple(int(s) for s in args.seeds.split(",") if s.strip()),
+                  theta_choice=args.theta_choice,
                   body_height=args.body_height, include_synthetic=args.include_synthetic)
         if args.quick:
             st = PipelineEvalSettings.quick(**kw)

@@ -57,6 +57,7 @@ from .analysis import lumbar_effort
 from .camera import recover_camera_path
 from .errors import (CancelledError, InvalidValueError, ModelFileError, MonoKineticsError,
                      ShapeError, SolverError)
+from .metrics import sequence_errors
 from .jointmodel import JointModel, fractions_to_edges, stature, theta_layout
 from .nrsfm.solver import Reconstruction, reconstruct
 from .physics.fit import UPPER, Theta
@@ -245,6 +246,7 @@ def run_steps(tracks: Tracks2D, model: ModelLike, *, body_height: Optional[float
               n_neighbors: Optional[int] = None, warn_distance: Optional[float] = None,
               camera_model: str = "auto", camera_smooth: float = 0.1,
               timing: str = "auto", nrsfm_options: Optional[dict] = None,
+              theta_choice: str = "best",
               timings: Optional[Dict[str, float]] = None, info: Optional[dict] = None,
               should_cancel: Cancel = None
               ) -> Generator[Union[Tuple[float, str], Result], None, Result]:
@@ -277,6 +279,12 @@ def run_steps(tracks: Tracks2D, model: ModelLike, *, body_height: Optional[float
         other mode when every candidate diverges in the first.
     nrsfm_options : dict, optional
         Extra keyword arguments of :func:`core.nrsfm.reconstruct`.
+    theta_choice : {"best", "first"}
+        Which Theta to simulate.  ``"first"`` (the paper): the k-NN regression, the neighbours'
+        own Thetas in order only when a simulation diverges.  ``"best"``: simulate the
+        regression and every neighbour's Theta and keep the simulation closest to the clip's
+        own NRSfM reconstruction (MPJPE of the centred joints after one rigid alignment; the
+        input alone decides, no ground truth) -- k + 1 simulations instead of one.
     timings : dict, optional
         Filled with the wall time (``timings[stage]``) and this process's CPU time
         (``timings[stage + "_cpu"]``) of every stage (:data:`STAGES`) and ``"total"``, s.
@@ -392,10 +400,16 @@ def run_steps(tracks: Tracks2D, model: ModelLike, *, body_height: Optional[float
         modes = [timing]
     else:
         raise InvalidValueError(f"timing must be 'auto', 'real' or 'warp', got {timing!r}")
+    if theta_choice not in ("first", "best"):
+        raise InvalidValueError(f"theta_choice must be 'first' or 'best', got {theta_choice!r}")
     attempts = [(m, c) for m in modes for c in candidates]
     sim = None
     failures: List[SolverError] = []
     used = None
+    # "best": the rough reconstruction the candidates are scored against (centred per frame)
+    rough_c = rough[:, [rec.joints.index(j) for j in sk.JOINTS]]
+    rough_c = rough_c - rough_c.mean(axis=1, keepdims=True)
+    scored: List[tuple] = []
     frac = [0.5]
 
     def step(f: float) -> float:
@@ -403,6 +417,8 @@ def run_steps(tracks: Tracks2D, model: ModelLike, *, body_height: Optional[float
         return frac[0]
 
     for a_i, (mode, (label, yy)) in enumerate(attempts):
+        if scored and mode != scored[-1][2][3]:
+            break           # "best": a timing mode had successes; the other is not needed
         parts = jm.split_targets(yy)
         fr = np.maximum.accumulate(np.clip(parts["phase_edges"], 0.0, 1.0))
         F_sim = F if mode == "real" else max(
@@ -421,7 +437,9 @@ def run_steps(tracks: Tracks2D, model: ModelLike, *, body_height: Optional[float
         try:
             while True:
                 p, _ = next(gen)
-                yield (step(0.5 + 0.35 * (p + 1) / P),
+                done = (p + 1) / P if theta_choice == "first" else \
+                    (a_i % len(candidates) + (p + 1) / P) / len(candidates)
+                yield (step(0.5 + 0.35 * done),
                        f"simulation ({what}): phase {p + 1}/{P} done")
         except StopIteration as stop:
             sim = stop.value
@@ -436,13 +454,25 @@ def run_steps(tracks: Tracks2D, model: ModelLike, *, body_height: Optional[float
         if F_sim != F:
             sim = warp_simulation(sim, F, tracks.fps)
         used = (what, theta, fractions_to_edges(fr, F), mode)
-        break
+        if theta_choice == "first":
+            break
+        sp = sim.joint_positions()
+        err = sequence_errors(sp - sp.mean(axis=1, keepdims=True), rough_c)["mpjpe"]
+        scored.append((float(err), sim, used, (edges, F_sim)))
+        nxt = attempts[a_i + 1][0] if a_i + 1 < len(attempts) else None
+        if nxt != mode:     # all candidates of this timing mode done: keep the closest
+            break
+    if scored:
+        err, sim, used, _ = min(scored, key=lambda x: x[0])
+        if info is not None:
+            info["candidate_nrsfm_mpjpe"] = {u[0]: e for e, _, u, _ in scored}
     if sim is None:
         first = failures[0]
         raise SolverError("the simulation diverged for every Theta candidate: "
                           + "; ".join(f"{f.message} (frame {f.frame})" for f in failures),
                           path=src, frame=first.frame)
-    if failures:
+    reg_failed = any(f.message.startswith("k-NN regression") for f in failures)
+    if failures and (theta_choice == "first" or reg_failed):
         warn.append(f"the simulation of the k-NN regressed Theta diverged at frame "
                     f"{failures[0].frame}; used the {used[0]} instead")
     if used[3] == "warp" and abs(np.log(ratio)) > np.log(WARP_RATIO):

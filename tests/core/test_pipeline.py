@@ -45,7 +45,8 @@ def own_runs(synthetic):
     for k, m in enumerate(motions):
         tracks, cam_frame, cams = _tracks(m, seed=k)
         info, timings = {}, {}
-        res = run(tracks, jm, camera_model="weak_perspective", info=info, timings=timings)
+        res = run(tracks, jm, camera_model="weak_perspective", info=info, timings=timings,
+                  theta_choice="first")
         out.append((tracks, res, info, timings, cams))
     return out
 
@@ -183,11 +184,46 @@ def test_fallback_to_a_neighbour_is_reported(synthetic, own_runs):
     cl[0] = -3.0            # sequence 0's Theta is broken; the regression mixes it in
     bad = replace(jm, clearance=cl)
     info = {}
-    res = run(own_runs[1][0], bad, camera_model="weak_perspective", info=info)
+    res = run(own_runs[1][0], bad, camera_model="weak_perspective", info=info,
+              theta_choice="first")
     assert info["neighbours"][:2] == [1, 0]
     assert info["theta_source"].startswith("nearest neighbour 1")
     assert any("diverged" in w and "nearest neighbour 1" in w for w in res.warnings)
     assert np.isfinite(res.positions).all()
+
+
+def test_best_candidate_is_the_closest_to_the_nrsfm(synthetic, own_runs):
+    """theta_choice="best" simulates the regression and every neighbour and keeps the one
+    whose motion is closest to the clip's own NRSfM; on a training sequence's own projection
+    that is its own Theta (neighbour 1) or the regression, and it is no worse than "first"."""
+    jm, motions, _ = synthetic
+    tracks, first, info_first, _, _ = own_runs[2]
+    info = {}
+    res = run(tracks, jm, camera_model="weak_perspective", info=info, theta_choice="best")
+    scores = info["candidate_nrsfm_mpjpe"]
+    assert len(scores) == 1 + len(info["neighbours"])
+    assert info["theta_source"] == min(scores, key=scores.get)
+    assert info["theta_source"] in ("k-NN regression", "nearest neighbour 1 (%s)"
+                                    % info["neighbour_clips"][0])
+    truth = motions[2].positions
+    assert sequence_errors(res.positions, truth)["mpjpe"] <= \
+        sequence_errors(first.positions, truth)["mpjpe"] + 1e-3
+    # a broken candidate (falls through the floor) is skipped without a warning
+    cl = jm.clearance.copy()
+    cl[info["neighbours"][-1]] = -3.0
+    info2 = {}
+    res2 = run(tracks, replace(jm, clearance=cl), camera_model="weak_perspective", info=info2,
+               theta_choice="best")
+    # (the regression mixes the broken Theta in, so it may fail too)
+    fails = info2["failures"]
+    assert any(f"({info['neighbour_clips'][-1]})" in f for f in fails), fails
+    assert len(info2["candidate_nrsfm_mpjpe"]) + len(fails) == len(scores)
+    assert info2["theta_source"] in info2["candidate_nrsfm_mpjpe"]
+    assert np.isfinite(res2.positions).all()
+    if info2["theta_source"].startswith("k-NN regression"):
+        assert not any("diverged" in w for w in res2.warnings)
+    with pytest.raises(InvalidValueError, match="theta_choice"):
+        run(tracks, jm, theta_choice="closest")
 
 
 def test_bad_arguments(synthetic, own_runs):
