@@ -171,10 +171,10 @@ def build_parser() -> argparse.ArgumentParser:
     ap.add_argument("--fps", type=_bounded(1.0, 1000.0, "Hz"), default=None,
                     help="frame rate for formats without one (OpenPose, COCO, DeepLabCut); "
                          "overrides the file's otherwise")
-    ap.add_argument("--theta-choice", choices=("best", "first"), default="best",
-                    help="best (default): simulate the k-NN regression and every neighbour's "
-                         "physical parameters and keep the closest to the clip's NRSfM; first: "
-                         "the paper's regression only (faster)")
+    ap.add_argument("--theta-choice", choices=("phase", "best", "first"), default="phase",
+                    help="phase (default): per motion phase, the k-NN regression's or a neighbour's springs, "
+                         "whichever keeps the motion closest to the clip's NRSfM; best: one whole "
+                         "Theta chosen that way; first: the paper's regression only")
     ap.add_argument("--show-nrsfm", action="store_true",
                     help="also render the grey NRSfM skeleton (always in the .blend)")
     ap.add_argument("--stem", default="result", help="file stem of the exports (default result)")

@@ -238,10 +238,10 @@ def main(argv: Optional[Sequence[str]] = None) -> int:
     rn.add_argument("--camera", default="auto",
                     choices=("auto", "weak_perspective", "perspective"))
     rn.add_argument("--neighbors", type=int, help="k of the k-NN (default: the model's)")
-    rn.add_argument("--theta-choice", choices=("best", "first"), default="best",
-                    help="best (default): simulate the k-NN regression and every neighbour's "
-                         "Theta, keep the closest to the clip's NRSfM; first: the paper's "
-                         "regression only (k times faster)")
+    rn.add_argument("--theta-choice", choices=("phase", "best", "first"), default="phase",
+                    help="phase (default): per motion phase, the k-NN regression's or a neighbour's springs, "
+                         "whichever keeps the motion closest to the clip's NRSfM; best: one whole "
+                         "Theta chosen that way; first: the paper's regression only")
     rn.add_argument("--no-plots", action="store_true")
     rn.add_argument("--quiet", action="store_true", help="no progress lines")
     args = ap.parse_args(argv)

@@ -161,8 +161,9 @@ class PipelineEvalSettings:
     effort_cameras : random static cameras per lift for E_lv.
     effort_mocap_fit : fit Theta to the mocap of every E_lv lift (:func:`core.train.fit_sequence`).
     timing_frames, timing_repeats : the speed measurement (clip length, repeats).
-    theta_choice : the pipeline's ``theta_choice`` (``"best"``: the candidate closest to the
-        clip's NRSfM; ``"first"``: the paper's k-NN regression).
+    theta_choice : the pipeline's ``theta_choice`` (``"phase"``: per phase the candidate
+        springs closest to the clip's NRSfM; ``"best"``: one whole Theta chosen so;
+        ``"first"``: the paper's k-NN regression).
     run_timeout_s : CPU seconds after which one pipeline run is stopped and counted as failed
         (``timeout``): a stiff regressed Theta can make the simulation crawl for minutes before
         it fails (None: no limit).
@@ -185,7 +186,7 @@ class PipelineEvalSettings:
     effort_mocap_fit: bool = True
     timing_frames: int = 100
     timing_repeats: int = 3
-    theta_choice: str = "best"
+    theta_choice: str = "phase"
     run_timeout_s: Optional[float] = 60.0
 
     @classmethod
@@ -1240,9 +1241,10 @@ def main(argv: Optional[Sequence[str]] = None) -> int:
                     help="skip the Eq. 10 fit of the E_lv lifts' mocap")
     ap.add_argument("--body-height", choices=("truth", "model"), default="truth")
     ap.add_argument("--include-synthetic", action="store_true")
-    ap.add_argument("--theta-choice", choices=("best", "first"), default="best",
-                    help="best: simulate the regression and every neighbour, keep the one "
-                         "closest to the clip's NRSfM; first: the paper's regression only")
+    ap.add_argument("--theta-choice", choices=("phase", "best", "first"), default="phase",
+                    help="phase (default): per motion phase, the k-NN regression's or a neighbour's springs, "
+                         "whichever keeps the motion closest to the clip's NRSfM; best: one whole "
+                         "Theta chosen that way; first: the paper's regression only")
     ap.add_argument("--quick", action="store_true",
                     help="3 sequences, one seed, noise 0/20 %%, occlusion 0/40 %%, 3 camera "
                          "paths, 2 subject01 cameras, 1 E_lv camera, no mocap fit")

@@ -124,6 +124,99 @@ def adapt_theta(theta_vector: np.ndarray, body: BodyModel, jm: JointModel, *,
     return Theta.from_vector(v, P, jm.physics_category)
 
 
+def _greedy_phase_simulation(body: BodyModel, thetas: List[Theta], edges: np.ndarray,
+                             fps: float, rough_c: np.ndarray, clip_frames: int, *, rtol: float,
+                             atol: float, max_step: float, should_cancel: Cancel = None
+                             ) -> Generator[int, None,
+                                            Tuple[SimulationResult, List[int], List[float]]]:
+    """Phase by phase, the spring set (of ``thetas``) that keeps the motion closest to the
+    clip's NRSfM ``rough_c`` (F, 21, 3), centred per frame.
+
+    Phase 0 simulates every candidate from its own initial state with its own contact
+    parameters; the closest member's state, contact and springs are kept.  Every later phase
+    simulates all candidates' spring sets for that phase from the kept state (one batch of
+    shared integrator steps, :func:`core.physics.fit_sim.simulate_batch`; diverging members are
+    frozen and dropped) and keeps the closest.  Closeness: MPJPE of the centred joints over all
+    frames so far after one rigid alignment (:func:`core.metrics.sequence_errors`), the
+    simulation's frames mapped linearly onto the clip's ``clip_frames`` frames.  Returns the
+    simulation, the chosen candidate per phase and the score after each phase (a generator:
+    yields the index of every phase done, returns that triple).
+    """
+    from .physics.fit_sim import simulate_batch
+    from .physics.forces import ContactParams, SpringParams
+    edges = np.asarray(edges, dtype=int)
+    F, P, C = int(edges[-1]), len(edges) - 1, len(thetas)
+    t_all = np.arange(F) / fps
+    clip_of = np.arange(F) * (clip_frames - 1) / max(F - 1, 1)
+    src = np.arange(len(rough_c))
+
+    def rough_at(frames: np.ndarray) -> np.ndarray:
+        x = clip_of[frames]
+        flat = rough_c.reshape(len(rough_c), -1)
+        return np.stack([np.interp(x, src, flat[:, j]) for j in range(flat.shape[1])],
+                        axis=1).reshape(len(frames), *rough_c.shape[1:])
+
+    sets = [th.springs() for th in thetas]
+    q = np.empty((F, sk.N_DOF))
+    qd = np.empty((F, sk.N_DOF))
+    chosen, scores, springs_used = [], [], []
+    contact = None
+    y = None
+    for p in range(P):
+        if should_cancel is not None and should_cancel():
+            raise CancelledError("cancelled")
+        a, b = int(edges[p]), int(edges[p + 1])
+        last = p == P - 1
+        frames = np.arange(a, b if last else b + 1)
+        if p == 0:
+            y0 = np.stack([np.concatenate([th.q0, th.qd0]) for th in thetas])
+            cts = [th.contact(0.0) for th in thetas]
+            ct = ContactParams(kappa_v=np.array([c.kappa_v for c in cts], float),
+                               d_v=np.array([c.d_v for c in cts], float),
+                               d_h=np.array([c.d_h for c in cts], float))
+        else:
+            y0 = np.repeat(y[None], C, axis=0)
+            ct = contact
+        sp = SpringParams(kappa=np.stack([s[p].kappa for s in sets]),
+                          q_rest=np.stack([s[p].q_rest for s in sets]),
+                          damping=np.stack([s[p].damping for s in sets]))
+        try:
+            bs = simulate_batch(body, y0, t_all[frames], [sp], ct, rtol=rtol, atol=atol,
+                                max_step=max_step, should_cancel=should_cancel)
+        except SolverError as exc:
+            raise SolverError(f"phase {p}: {exc.message}", frame=a) from None
+        if not bs.alive.any():
+            raise SolverError(f"phase {p}: every candidate diverged", frame=a)
+        part = SimulationResult(t=t_all[frames], q=bs.q, qd=bs.qd, model=body, springs=[sp],
+                                phase_times=np.zeros(0), contact=ct, batched=True)
+        pos = part.joint_positions()                              # (n, C, 21, 3)
+        n = b - a
+        err = np.full(C, np.inf)
+        upto = np.arange(0, b if last else b + 1)
+        ref = rough_at(upto)
+        for c in np.flatnonzero(bs.alive):
+            done = np.concatenate([np.asarray(prev_pos).reshape(-1, *pos.shape[2:]),
+                                   pos[:, c]]) if p else pos[:, c]
+            done = done[:len(upto)]
+            err[c] = sequence_errors(done - done.mean(axis=1, keepdims=True), ref)["mpjpe"]
+        c = int(np.argmin(err))
+        chosen.append(c)
+        scores.append(float(err[c]))
+        springs_used.append(sets[c][p])
+        if p == 0:
+            contact = cts[c]
+        q[a:b], qd[a:b] = bs.q[:n, c], bs.qd[:n, c]
+        y = np.concatenate([bs.q[-1, c], bs.qd[-1, c]])
+        prev_pos = pos[:n, c] if p == 0 else np.concatenate([prev_pos, pos[:n, c]])
+        yield p
+    bad = ~(np.isfinite(q).all(axis=1) & np.isfinite(qd).all(axis=1))
+    if bad.any():
+        raise SolverError("simulation produced NaN/inf states", frame=int(np.argmax(bad)))
+    sim = SimulationResult(t=t_all, q=q, qd=qd, model=body, springs=springs_used,
+                           phase_times=edges[1:-1] / fps, contact=contact)
+    return sim, chosen, scores
+
+
 def simulate_clip(body: BodyModel, theta: Theta, edges: np.ndarray, fps: float, *,
                   rtol: float = 1e-4, atol: float = 1e-6, max_step: float = 0.01,
                   should_cancel: Cancel = None
@@ -246,7 +339,7 @@ def run_steps(tracks: Tracks2D, model: ModelLike, *, body_height: Optional[float
               n_neighbors: Optional[int] = None, warn_distance: Optional[float] = None,
               camera_model: str = "auto", camera_smooth: float = 0.1,
               timing: str = "auto", nrsfm_options: Optional[dict] = None,
-              theta_choice: str = "best",
+              theta_choice: str = "phase",
               timings: Optional[Dict[str, float]] = None, info: Optional[dict] = None,
               should_cancel: Cancel = None
               ) -> Generator[Union[Tuple[float, str], Result], None, Result]:
@@ -279,12 +372,16 @@ def run_steps(tracks: Tracks2D, model: ModelLike, *, body_height: Optional[float
         other mode when every candidate diverges in the first.
     nrsfm_options : dict, optional
         Extra keyword arguments of :func:`core.nrsfm.reconstruct`.
-    theta_choice : {"best", "first"}
-        Which Theta to simulate.  ``"first"`` (the paper): the k-NN regression, the neighbours'
-        own Thetas in order only when a simulation diverges.  ``"best"``: simulate the
-        regression and every neighbour's Theta and keep the simulation closest to the clip's
-        own NRSfM reconstruction (MPJPE of the centred joints after one rigid alignment; the
-        input alone decides, no ground truth) -- k + 1 simulations instead of one.
+    theta_choice : {"phase", "best", "first"}
+        Which physical parameters to simulate.  ``"first"`` (the paper): the k-NN regression,
+        the neighbours' own Thetas in order only when a simulation diverges.  ``"best"``:
+        simulate the regression and every neighbour's Theta and keep the simulation closest to
+        the clip's own NRSfM reconstruction (MPJPE of the centred joints after one rigid
+        alignment; the input alone decides, no ground truth) -- k + 1 simulations.
+        ``"phase"`` (default): the same candidates, chosen phase by phase -- each phase
+        simulates every candidate's spring set from the state the chosen ones reached, in one
+        batch, and keeps the closest (:func:`_greedy_phase_simulation`), on the regression's
+        phase timing; falls back to ``"best"`` if it cannot run.
     timings : dict, optional
         Filled with the wall time (``timings[stage]``) and this process's CPU time
         (``timings[stage + "_cpu"]``) of every stage (:data:`STAGES`) and ``"total"``, s.
@@ -400,8 +497,9 @@ def run_steps(tracks: Tracks2D, model: ModelLike, *, body_height: Optional[float
         modes = [timing]
     else:
         raise InvalidValueError(f"timing must be 'auto', 'real' or 'warp', got {timing!r}")
-    if theta_choice not in ("first", "best"):
-        raise InvalidValueError(f"theta_choice must be 'first' or 'best', got {theta_choice!r}")
+    if theta_choice not in ("first", "best", "phase"):
+        raise InvalidValueError(f"theta_choice must be 'first', 'best' or 'phase', got "
+                                f"{theta_choice!r}")
     attempts = [(m, c) for m in modes for c in candidates]
     sim = None
     failures: List[SolverError] = []
@@ -416,6 +514,56 @@ def run_steps(tracks: Tracks2D, model: ModelLike, *, body_height: Optional[float
         frac[0] = max(frac[0], min(f, 0.85))
         return frac[0]
 
+    if theta_choice == "phase":
+        # phase by phase the closest of the candidates' spring sets (one batch per phase), on
+        # the regression's phase timing; falls back to "best" when it cannot run
+        parts0 = jm.split_targets(candidates[0][1])
+        fr0 = np.maximum.accumulate(np.clip(parts0["phase_edges"], 0.0, 1.0))
+        mode = modes[0]
+        F_sim = F if mode == "real" else max(min_frames,
+                                             int(round(parts0["duration"] * tracks.fps)))
+        edges = fractions_to_edges(fr0, F_sim)
+        thetas, labels = [], []
+        for label, yy in candidates:
+            parts = jm.split_targets(yy)
+            try:
+                thetas.append(adapt_theta(parts["theta"], body, jm,
+                                          clearance=parts["clearance"],
+                                          training_stature=parts["stature"],
+                                          body_mass=float(body_mass)))
+                labels.append(label)
+            except MonoKineticsError:
+                continue
+        yield step(0.55), (f"simulation: phase by phase the closest of {len(thetas)} "
+                           "candidates' springs")
+        try:
+            if not thetas:
+                raise SolverError("no valid Theta candidate", frame=0)
+            gen = _greedy_phase_simulation(
+                body, thetas, edges, tracks.fps, rough_c, F, rtol=jm.simulation["rtol"],
+                atol=jm.simulation["atol"], max_step=jm.simulation["max_step"],
+                should_cancel=should_cancel)
+            while True:
+                try:
+                    p = next(gen)
+                except StopIteration as stop:
+                    sim, chosen, ph_scores = stop.value
+                    break
+                yield (step(0.55 + 0.30 * (p + 1) / P),
+                       f"simulation (closest springs per phase): phase {p + 1}/{P} done")
+            if F_sim != F:
+                sim = warp_simulation(sim, F, tracks.fps)
+            what = "per phase: " + ", ".join(labels[c] for c in chosen)
+            if mode != "real":
+                what += f" (time-warped from {F_sim} frames)"
+            used = (what, thetas[chosen[0]], fractions_to_edges(fr0, F), mode)
+            if info is not None:
+                info["phase_choices"] = [labels[c] for c in chosen]
+                info["phase_nrsfm_mpjpe"] = ph_scores
+            attempts = []
+        except SolverError as exc:
+            failures.append(SolverError(f"per-phase choice: {exc.message}", frame=exc.frame))
+            theta_choice = "best"
     for a_i, (mode, (label, yy)) in enumerate(attempts):
         if scored and mode != scored[-1][2][3]:
             break           # "best": a timing mode had successes; the other is not needed

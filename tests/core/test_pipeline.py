@@ -226,6 +226,61 @@ def test_best_candidate_is_the_closest_to_the_nrsfm(synthetic, own_runs):
         run(tracks, jm, theta_choice="closest")
 
 
+def test_greedy_phase_simulation_picks_the_closest_springs_and_is_continuous(synthetic):
+    """The per-phase choice (theta_choice="phase") on known Thetas: with the NRSfM target being
+    sequence 1's own motion, sequence 1's springs win every phase; the stitched simulation is
+    one continuous trajectory (re-simulated in one go with the chosen springs it agrees); a
+    candidate that falls through the floor is dropped, not fatal."""
+    from core.physics import BodyModel, simulate
+    from core.pipeline import _greedy_phase_simulation
+    jm, motions, thetas = synthetic
+    body = BodyModel.from_motion(motions[0], 75.0)
+    edges = np.array([0, S.N_FRAMES // 2, S.N_FRAMES])
+    first = simulate(body, thetas[1].q0, thetas[1].qd0, np.arange(S.N_FRAMES) / S.FPS,
+                     thetas[1].springs(), thetas[1].contact(0.0),
+                     phase_times=[edges[1] / S.FPS])
+    target = first.joint_positions()
+    target = target - target.mean(axis=1, keepdims=True)
+    sunk = replace(thetas[2], q0=thetas[2].q0 - np.r_[0.0, 0.0, 3.0, np.zeros(26)])
+    cands = [thetas[0], thetas[1], sunk]
+    def greedy(target):
+        gen = _greedy_phase_simulation(body, cands, edges, S.FPS, target, S.N_FRAMES,
+                                       rtol=1e-6, atol=1e-8, max_step=0.01)
+        done = []
+        while True:
+            try:
+                done.append(next(gen))
+            except StopIteration as stop:
+                assert done == [0, 1]
+                return stop.value
+
+    sim, chosen, scores = greedy(target)
+    assert chosen == [1, 1]
+    assert scores[-1] < 1e-3
+    np.testing.assert_allclose(sim.q, first.q, atol=1e-3)
+    # continuity: one simulation from the stitched start with the chosen springs
+    again = simulate(body, sim.q[0], sim.qd[0], sim.t, sim.springs, sim.contact,
+                     phase_times=sim.phase_times, rtol=1e-6, atol=1e-8)
+    np.testing.assert_allclose(again.q, sim.q, atol=1e-3)
+    # a target that is another sequence's motion picks that one
+    other = motions[0].positions - motions[0].positions.mean(axis=1, keepdims=True)
+    _, chosen0, _ = greedy(other)
+    assert chosen0 == [0, 0]
+
+
+def test_phase_choice_in_the_pipeline(synthetic, own_runs):
+    jm, motions, _ = synthetic
+    tracks, first, _, _, _ = own_runs[1]
+    info = {}
+    res = run(tracks, jm, camera_model="weak_perspective", info=info, theta_choice="phase")
+    assert info["theta_source"].startswith("per phase: ")
+    assert len(info["phase_choices"]) == jm.n_phases == len(info["phase_nrsfm_mpjpe"])
+    assert np.isfinite(res.positions).all() and np.isfinite(res.torques).all()
+    truth = motions[1].positions
+    assert sequence_errors(res.positions, truth)["mpjpe"] <= \
+        sequence_errors(first.positions, truth)["mpjpe"] + 0.01
+
+
 def test_bad_arguments(synthetic, own_runs):
     jm = synthetic[0]
     tracks = own_runs[0][0]
