@@ -98,7 +98,7 @@ from .analysis import (G, bone_length_stats, foot_penetration, foot_sliding, lum
 from .camera import camera_path_errors, nominal_focal_px
 from .errors import CancelledError, InvalidValueError, MonoKineticsError
 from .evaluation import robustness_summary
-from .jointmodel import JointModel, stature
+from .jointmodel import JointModel, _jsonable, stature
 from .metrics import mpjpe, rigid_align, sequence_errors
 from .nrsfm.solver import reconstruct
 from .nrsfm.synthetic import CameraPath as SynthCameraPath
@@ -268,22 +268,6 @@ def _stats(values) -> Dict[str, Optional[float]]:
         return {"mean": None, "std": None, "median": None, "max": None, "n": 0}
     return {"mean": float(v.mean()), "std": float(v.std()), "median": float(np.median(v)),
             "max": float(v.max()), "n": int(v.size)}
-
-
-def _jsonable(x):
-    if isinstance(x, dict):
-        return {str(k): _jsonable(v) for k, v in x.items()}
-    if isinstance(x, (list, tuple)):
-        return [_jsonable(v) for v in x]
-    if isinstance(x, np.ndarray):
-        return _jsonable(x.tolist())
-    if isinstance(x, (np.bool_, bool)):
-        return bool(x)
-    if isinstance(x, (np.integer,)):
-        return int(x)
-    if isinstance(x, (float, np.floating)):
-        return float(x) if np.isfinite(x) else None
-    return x
 
 
 # ----------------------------------------------------------------------------------------------
