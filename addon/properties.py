@@ -39,6 +39,16 @@ CAMERA_ITEMS = (
     ('perspective', "Perspective", "Pinhole camera with a per-frame focal length"),
 )
 
+THETA_ITEMS = (
+    ('phase', "Closest per Phase",
+     "Per motion phase, the springs of the k-NN regression or of a neighbour, whichever keeps "
+     "the simulation closest to the clip's own NRSfM (most accurate; about 3x slower)"),
+    ('best', "Closest Sequence",
+     "One whole set of physical parameters (the regression or a neighbour's) chosen that way"),
+    ('first', "k-NN Regression (Paper)",
+     "The paper's rule: the k-NN regression only (fastest)"),
+)
+
 #: (scene setting, preference) pairs: the preference is the scene setting's default.
 DEFAULTED = (
     ("body_height", "default_body_height"),
@@ -121,6 +131,11 @@ class MONOKINETICS_PG_scene(bpy.types.PropertyGroup):
     camera_model: EnumProperty(
         name="Camera", description="Camera model of the recovered camera path",
         items=CAMERA_ITEMS, default='auto',
+    )
+    theta_choice: EnumProperty(
+        name="Physical Parameters",
+        description="Which physical parameters (springs, contact) the simulation uses",
+        items=THETA_ITEMS, default='phase',
     )
     run_info: StringProperty(
         name="Run Info", description="What the last Run did (model, neighbours, time)",

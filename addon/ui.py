@@ -109,6 +109,7 @@ class MONOKINETICS_PT_run(bpy.types.Panel):
             _wrapped(box, f"The bundled {props.model} model is not installed", icon='ERROR',
                      alert=True)
         box.prop(props, "camera_model")
+        box.prop(props, "theta_choice")
         box.operator("monokinetics.reset_settings", icon='LOOP_BACK')
 
         ops = _operators()

@@ -128,7 +128,7 @@ def expected(inputs):
 
     tracks = read_tracks(inputs["lift"])
     return run(tracks, MODEL, body_height=PREFS["default_body_height"],
-               body_mass=PREFS["default_body_mass"], camera_model="auto")
+               body_mass=PREFS["default_body_mass"], camera_model="auto", theta_choice="phase")
 
 
 def _config(mode, zip_path, out, **kw):
