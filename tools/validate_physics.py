@@ -142,9 +142,15 @@ def validate_opensim(args, report: dict, figs: dict) -> None:
     t0, c0 = time.perf_counter(), time.process_time()
     raw = Motion3D.load_npz(OPENSIM / "subject01_walk.npz")
     motion, belt = treadmill_to_overground(raw)
-    cycles = gait_cycles(motion, "r")
+    side = getattr(args, "cycle_side", "r")
+    cycles = gait_cycles(motion, side)
+    if not cycles and side == "l":
+        # the kinematic detector finds no whole left cycle here: use the left plate's strikes
+        from core.evaluation_pipeline import _left_cycles_from_plate
+        fz = plate_forces_at_frames(motion)[SIDES[side]][:, 2]
+        cycles = _left_cycles_from_plate(fz, motion.fps)
     if not cycles:
-        raise SystemExit("no right gait cycle found in the OpenSim walk")
+        raise SystemExit(f"no {SIDES[side]} gait cycle found in the OpenSim walk")
     a, b = cycles[0]
     clip = motion.frames(a, b)
     model = BodyModel.from_motion(motion, body_mass=MASS_OPENSIM)
@@ -177,7 +183,7 @@ def validate_opensim(args, report: dict, figs: dict) -> None:
                   "without_plates_force_rms_percent_bw":
                       float(100 * np.sqrt(np.mean(inverse_dynamics(model, q, qd, qdd)[:, :3]
                                                   ** 2)) / bw)}
-    res = {"clip": [a, b], "frames": b - a, "belt_velocity_m_s": belt.tolist(),
+    res = {"clip": [a, b], "cycle_side": side, "frames": b - a, "belt_velocity_m_s": belt.tolist(),
            "body_mass_kg": MASS_OPENSIM, "weights": list(w), "fit": fit.summary()}
     res["torques_fit"] = torque_comparison(tau_fit, model, ref, a, b, stance, MASS_OPENSIM)
     res["torques_id_estimated_contact"] = torque_comparison(tau_init, model, ref, a, b, stance,
@@ -345,7 +351,7 @@ def markdown(report: dict) -> str:
     os_ = report.get("opensim_subject01")
     if os_:
         f = os_["fit"]
-        out.append(f"OpenSim subject01, right gait cycle frames {os_['clip'][0]}-{os_['clip'][1]}"
+        out.append(f"OpenSim subject01, {SIDES[os_.get('cycle_side', 'r')]} gait cycle frames {os_['clip'][0]}-{os_['clip'][1]}"
                    f" ({os_['frames']} frames), weights {os_['weights']}: objective "
                    f"{f['initial_objective']:.4g} -> {f['objective']:.4g}, mean joint error "
                    f"{100 * f['mean_joint_error_m']:.1f} cm, {f['n_simulations']} simulations, "
@@ -416,6 +422,8 @@ def main(argv=None) -> int:
     ap.add_argument("--phase-iterations", type=int, default=None)
     ap.add_argument("--grow-iterations", type=int, default=None)
     ap.add_argument("--polish-iterations", type=int, default=None)
+    ap.add_argument("--cycle-side", choices=("r", "l"), default="r",
+                    help="subject01: fit the first right (default) or left gait cycle")
     ap.add_argument("--skip-opensim", action="store_true")
     ap.add_argument("--skip-cmu", action="store_true")
     ap.add_argument("--skip-lifting", action="store_true")
