@@ -524,8 +524,10 @@ def finish_run(context, job: RunJob):
     props.run_bake = props.result_bake
     props.run_warnings = json.dumps(list(job.notes) + list(result.warnings))
     clips = job.info.get("neighbour_clips") or []
+    physics = job.info.get("theta_source")
     props.run_info = (f"{job.model_label}; nearest training clips: {', '.join(clips) or 'n/a'}; "
-                      f"{job.timings.get('total', float('nan')):.1f} s")
+                      + (f"physics: {physics}; " if physics else "")
+                      + f"{job.timings.get('total', float('nan')):.1f} s")
     return coll
 
 

@@ -338,6 +338,12 @@ def test_run_bakes_one_collection(scenario, inputs):
     assert {o["grf_scale"] for o in r["objects"].values() if o["role"] == "grf"} == {800.0}
     assert {o["torque_scale"] for o in r["objects"].values()
             if o["role"] == "torque"} == {400.0}
+    # the Physical Parameters setting (default: closest per phase) reached the pipeline
+    assert scenario["theta_choice_after_run"] == "phase"
+    assert "physics: per phase: " in scenario["run_info_after_run"]
+    # ... and "k-NN Regression (Paper)" runs the paper's rule
+    assert scenario["first_rule_return"] == ["FINISHED"]
+    assert "physics: k-NN regression" in scenario["first_rule_run_info"]
     assert scenario["props_after_run"] == pytest.approx(dict(
         body_height=1.82, body_mass=81.0, model="lifting", grf_scale=800.0,
         torque_scale=400.0))

@@ -420,6 +420,8 @@ def main_mode() -> None:
     result["props_after_run"] = {k: getattr(props, k) for k in (
         "body_height", "body_mass", "model", "grf_scale", "torque_scale")}
     result["unset_after_run"] = props.unset_defaults()
+    result["run_info_after_run"] = props.run_info
+    result["theta_choice_after_run"] = props.theta_choice
     colls = run_collections()
     result["run_collections"] = [c.name for c in colls]
     result["run"] = describe_run(colls[0], FRAMES)
@@ -517,6 +519,14 @@ def main_mode() -> None:
     finally:
         pipeline.simulate_clip = original
         pipeline._greedy_phase_simulation = original_greedy
+
+    step("theta_choice")
+    pg = bpy.context.scene.monokinetics
+    pg.tracks_path = tracks
+    pg.theta_choice = 'first'
+    result["first_rule_return"] = run_op()
+    result["first_rule_run_info"] = pg.run_info
+    pg.theta_choice = 'phase'
 
     step("disable")
     bpy.ops.preferences.addon_disable(module=MODULE)
