@@ -99,7 +99,7 @@ from .camera import camera_path_errors, nominal_focal_px
 from .errors import CancelledError, InvalidValueError, MonoKineticsError
 from .evaluation import robustness_summary
 from .jointmodel import JointModel, _jsonable, stature
-from .metrics import mpjpe, rigid_align, sequence_errors
+from .metrics import _kabsch, mpjpe, rigid_align, sequence_errors
 from .nrsfm.solver import reconstruct
 from .nrsfm.synthetic import CameraPath as SynthCameraPath
 from .nrsfm.synthetic import project, random_camera_path
@@ -128,14 +128,6 @@ TARGETS = {
 SUBJECT01 = Path(__file__).resolve().parents[1] / "sample_data" / "opensim" / "subject01_walk.npz"
 SUBJECT01_ID = SUBJECT01.parent / "Gait10dof18musc" / "subject01_walk_ID.sto"
 SUBJECT01_MASS = 72.6
-#: model DOF, OpenSim ID column, sign mapping OpenSim's convention onto the model's (checked in
-#: tools/validate_physics.py: RNEA with the plates reproduces the ID with r = 0.90-1.00).
-OPENSIM_TORQUES = {
-    "hip": ("thigh.flexion", "hip_flexion_{s}_moment", +1.0),
-    "knee": ("shank.flexion", "knee_angle_{s}_moment", -1.0),
-    "ankle": ("foot.flexion", "ankle_angle_{s}_moment", +1.0),
-}
-PLATE_SIDES = {"l": "left", "r": "right"}
 CURVE_POINTS = 101
 
 
@@ -237,9 +229,7 @@ def rigid_transform(src: np.ndarray, dst: np.ndarray) -> Tuple[np.ndarray, np.nd
         raise InvalidValueError("rigid_transform needs at least 3 finite point pairs")
     a, b = a[ok], b[ok]
     ca, cb = a.mean(axis=0), b.mean(axis=0)
-    u, _, vt = np.linalg.svd((b - cb).T @ (a - ca))
-    d = np.sign(np.linalg.det(u @ vt)) or 1.0
-    R = u @ np.diag([1.0, 1.0, d]) @ vt
+    R = _kabsch(a - ca, b - cb)
     return R, cb - R @ ca
 
 
@@ -493,26 +483,17 @@ def _sweep_rows(per_level: Dict[float, List[dict]], stage: str) -> List[dict]:
     return rows
 
 
-def _left_cycles_from_plate(fz: np.ndarray, fps: float, threshold: float = 20.0,
-                            min_s: float = 0.6, max_s: float = 2.0) -> List[Tuple[int, int]]:
-    """Left gait cycles (strike to the next strike, stop exclusive = next strike + 1) from the
-    upward crossings of ``threshold`` N of a plate's vertical force."""
-    on = np.nan_to_num(np.asarray(fz, dtype=float)) > threshold
-    strikes = np.flatnonzero(on[1:] & ~on[:-1]) + 1
-    return [(int(a), int(b) + 1) for a, b in zip(strikes[:-1], strikes[1:])
-            if min_s <= (b - a) / fps <= max_s]
-
-
 def _subject01(jm: JointModel, st: PipelineEvalSettings, tick, cancel=None) -> dict:
     """OpenSim subject01 from monocular projections (see the module doc)."""
     from .io.opensim import read_opensim_table
-    from .physics.fit_data import (curve_agreement, plate_forces_at_frames,
+    from .physics.fit_data import (OPENSIM_ID_TORQUES, PLATE_SIDES, curve_agreement,
+                                   plate_forces_at_frames, plate_strike_cycles,
                                    treadmill_to_overground)
     from .segmentation import gait_cycles
     raw = Motion3D.load_npz(SUBJECT01)
     motion, belt = treadmill_to_overground(raw)
     plates = plate_forces_at_frames(motion)
-    cycles = _left_cycles_from_plate(plates["left"][:, 2], motion.fps)
+    cycles = plate_strike_cycles(plates["left"][:, 2], motion.fps)
     how = "left plate strikes (vertical force crossing 20 N)"
     if not cycles:
         cycles, how = gait_cycles(motion, "l"), "core.segmentation.gait_cycles (left)"
@@ -539,7 +520,7 @@ def _subject01(jm: JointModel, st: PipelineEvalSettings, tick, cancel=None) -> d
         if res is None:
             per_cam.append(m)
             continue
-        for joint, (dof, col, sign) in OPENSIM_TORQUES.items():
+        for joint, (dof, col, sign) in OPENSIM_ID_TORQUES.items():
             for s in ("l", "r"):
                 mod = res.torques[:, sk.DOF_NAMES.index(f"{s}_{dof}")] / mass
                 rf = sign * ref.column(col.format(s=s))[a:b] / mass
@@ -562,7 +543,8 @@ def _subject01(jm: JointModel, st: PipelineEvalSettings, tick, cancel=None) -> d
         "theta_sources": [m["theta_source"] for m in ok],
     }
     agree = {}
-    for key in [f"{j}_{s}" for j in OPENSIM_TORQUES for s in ("l", "r")] + ["vgrf_l", "vgrf_r"]:
+    keys = [f"{j}_{s}" for j in OPENSIM_ID_TORQUES for s in ("l", "r")] + ["vgrf_l", "vgrf_r"]
+    for key in keys:
         agree[key] = {"r": _stats([m[key]["r"] for m in ok]),
                       "rmse": _stats([m[key]["rmse"] for m in ok]),
                       "unit": "% BW" if key.startswith("vgrf") else "N m/kg"}

@@ -57,8 +57,8 @@ from .analysis import lumbar_effort
 from .camera import recover_camera_path
 from .errors import (CancelledError, InvalidValueError, ModelFileError, MonoKineticsError,
                      ShapeError, SolverError)
-from .metrics import sequence_errors
 from .jointmodel import JointModel, fractions_to_edges, stature, theta_layout
+from .metrics import sequence_errors
 from .nrsfm.solver import Reconstruction, reconstruct
 from .physics.fit import UPPER, Theta
 from .physics.kinematics import contact_positions
@@ -147,19 +147,17 @@ def _greedy_phase_simulation(body: BodyModel, thetas: List[Theta], edges: np.nda
     edges = np.asarray(edges, dtype=int)
     F, P, C = int(edges[-1]), len(edges) - 1, len(thetas)
     t_all = np.arange(F) / fps
+    # the rough reconstruction at the simulation's frames (mapped linearly onto the clip's)
     clip_of = np.arange(F) * (clip_frames - 1) / max(F - 1, 1)
-    src = np.arange(len(rough_c))
-
-    def rough_at(frames: np.ndarray) -> np.ndarray:
-        x = clip_of[frames]
-        flat = rough_c.reshape(len(rough_c), -1)
-        return np.stack([np.interp(x, src, flat[:, j]) for j in range(flat.shape[1])],
-                        axis=1).reshape(len(frames), *rough_c.shape[1:])
+    flat = rough_c.reshape(len(rough_c), -1)
+    ref_all = np.stack([np.interp(clip_of, np.arange(len(rough_c)), flat[:, j])
+                        for j in range(flat.shape[1])], axis=1).reshape(F, *rough_c.shape[1:])
 
     sets = [th.springs() for th in thetas]
     q = np.empty((F, sk.N_DOF))
     qd = np.empty((F, sk.N_DOF))
     chosen, scores, springs_used = [], [], []
+    kept: List[np.ndarray] = []               # joint positions of the chosen phases so far
     contact = None
     y = None
     for p in range(P):
@@ -192,12 +190,9 @@ def _greedy_phase_simulation(body: BodyModel, thetas: List[Theta], edges: np.nda
         pos = part.joint_positions()                              # (n, C, 21, 3)
         n = b - a
         err = np.full(C, np.inf)
-        upto = np.arange(0, b if last else b + 1)
-        ref = rough_at(upto)
+        ref = ref_all[:a + len(frames)]
         for c in np.flatnonzero(bs.alive):
-            done = np.concatenate([np.asarray(prev_pos).reshape(-1, *pos.shape[2:]),
-                                   pos[:, c]]) if p else pos[:, c]
-            done = done[:len(upto)]
+            done = np.concatenate(kept + [pos[:, c]])            # frames 0 .. end of phase p
             err[c] = sequence_errors(done - done.mean(axis=1, keepdims=True), ref)["mpjpe"]
         c = int(np.argmin(err))
         chosen.append(c)
@@ -207,7 +202,7 @@ def _greedy_phase_simulation(body: BodyModel, thetas: List[Theta], edges: np.nda
             contact = cts[c]
         q[a:b], qd[a:b] = bs.q[:n, c], bs.qd[:n, c]
         y = np.concatenate([bs.q[-1, c], bs.qd[-1, c]])
-        prev_pos = pos[:n, c] if p == 0 else np.concatenate([prev_pos, pos[:n, c]])
+        kept.append(pos[:n, c])
         yield p
     bad = ~(np.isfinite(q).all(axis=1) & np.isfinite(qd).all(axis=1))
     if bad.any():
@@ -497,6 +492,10 @@ def run_steps(tracks: Tracks2D, model: ModelLike, *, body_height: Optional[float
         modes = [timing]
     else:
         raise InvalidValueError(f"timing must be 'auto', 'real' or 'warp', got {timing!r}")
+    def candidate_theta(parts: dict) -> Theta:
+        return adapt_theta(parts["theta"], body, jm, clearance=parts["clearance"],
+                           training_stature=parts["stature"], body_mass=float(body_mass))
+
     if theta_choice not in ("first", "best", "phase"):
         raise InvalidValueError(f"theta_choice must be 'first', 'best' or 'phase', got "
                                 f"{theta_choice!r}")
@@ -525,12 +524,8 @@ def run_steps(tracks: Tracks2D, model: ModelLike, *, body_height: Optional[float
         edges = fractions_to_edges(fr0, F_sim)
         thetas, labels = [], []
         for label, yy in candidates:
-            parts = jm.split_targets(yy)
             try:
-                thetas.append(adapt_theta(parts["theta"], body, jm,
-                                          clearance=parts["clearance"],
-                                          training_stature=parts["stature"],
-                                          body_mass=float(body_mass)))
+                thetas.append(candidate_theta(jm.split_targets(yy)))
                 labels.append(label)
             except MonoKineticsError:
                 continue
@@ -556,7 +551,7 @@ def run_steps(tracks: Tracks2D, model: ModelLike, *, body_height: Optional[float
             what = "per phase: " + ", ".join(labels[c] for c in chosen)
             if mode != "real":
                 what += f" (time-warped from {F_sim} frames)"
-            used = (what, thetas[chosen[0]], fractions_to_edges(fr0, F), mode)
+            used = (what, fractions_to_edges(fr0, F), mode)
             if info is not None:
                 info["phase_choices"] = [labels[c] for c in chosen]
                 info["phase_nrsfm_mpjpe"] = ph_scores
@@ -565,7 +560,7 @@ def run_steps(tracks: Tracks2D, model: ModelLike, *, body_height: Optional[float
             failures.append(SolverError(f"per-phase choice: {exc.message}", frame=exc.frame))
             theta_choice = "best"
     for a_i, (mode, (label, yy)) in enumerate(attempts):
-        if scored and mode != scored[-1][2][3]:
+        if scored and mode != scored[-1][2][2]:
             break           # "best": a timing mode had successes; the other is not needed
         parts = jm.split_targets(yy)
         fr = np.maximum.accumulate(np.clip(parts["phase_edges"], 0.0, 1.0))
@@ -574,8 +569,7 @@ def run_steps(tracks: Tracks2D, model: ModelLike, *, body_height: Optional[float
         edges = fractions_to_edges(fr, F_sim)
         what = label if mode == "real" else f"{label}, time-warped from {F_sim} frames"
         try:
-            theta = adapt_theta(parts["theta"], body, jm, clearance=parts["clearance"],
-                                training_stature=parts["stature"], body_mass=float(body_mass))
+            theta = candidate_theta(parts)
         except MonoKineticsError as exc:
             failures.append(SolverError(f"{what}: invalid Theta ({exc})", frame=0))
             continue
@@ -601,19 +595,19 @@ def run_steps(tracks: Tracks2D, model: ModelLike, *, body_height: Optional[float
             continue
         if F_sim != F:
             sim = warp_simulation(sim, F, tracks.fps)
-        used = (what, theta, fractions_to_edges(fr, F), mode)
+        used = (what, fractions_to_edges(fr, F), mode)
         if theta_choice == "first":
             break
         sp = sim.joint_positions()
         err = sequence_errors(sp - sp.mean(axis=1, keepdims=True), rough_c)["mpjpe"]
-        scored.append((float(err), sim, used, (edges, F_sim)))
+        scored.append((float(err), sim, used))
         nxt = attempts[a_i + 1][0] if a_i + 1 < len(attempts) else None
         if nxt != mode:     # all candidates of this timing mode done: keep the closest
             break
     if scored:
-        err, sim, used, _ = min(scored, key=lambda x: x[0])
+        err, sim, used = min(scored, key=lambda x: x[0])
         if info is not None:
-            info["candidate_nrsfm_mpjpe"] = {u[0]: e for e, _, u, _ in scored}
+            info["candidate_nrsfm_mpjpe"] = {u[0]: e for e, _, u in scored}
     if sim is None:
         first = failures[0]
         raise SolverError("the simulation diverged for every Theta candidate: "
@@ -623,7 +617,7 @@ def run_steps(tracks: Tracks2D, model: ModelLike, *, body_height: Optional[float
     if failures and (theta_choice == "first" or reg_failed):
         warn.append(f"the simulation of the k-NN regressed Theta diverged at frame "
                     f"{failures[0].frame}; used the {used[0]} instead")
-    if used[3] == "warp" and abs(np.log(ratio)) > np.log(WARP_RATIO):
+    if used[2] == "warp" and abs(np.log(ratio)) > np.log(WARP_RATIO):
         warn.append(f"the clip lasts {clip_s:.2f} s, {ratio:.2f} x the {jm.category} training "
                     f"sequences it resembles: their simulated motion was time-warped onto it "
                     "(torques and forces are those of the warped states)")
@@ -674,7 +668,7 @@ def run_steps(tracks: Tracks2D, model: ModelLike, *, body_height: Optional[float
     if info is not None:
         info.update(neighbours=[int(i) for i in idx], neighbour_clips=names,
                     neighbour_distances=[float(d / scale) for d in dist], theta_source=used[0],
-                    phase_edges=[int(e) for e in used[2]], timing=used[3], scale=s_body,
+                    phase_edges=[int(e) for e in used[1]], timing=used[2], scale=s_body,
                     failures=[f"{f.message} (frame {f.frame})" for f in failures])
     yield 1.0, (f"done in {tim['total']:.1f} s" + (f" ({len(warn)} warning(s))" if warn else ""))
     yield result

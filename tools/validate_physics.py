@@ -62,9 +62,10 @@ from core.physics import BodyModel  # noqa: E402
 from core.physics.dynamics import inverse_dynamics  # noqa: E402
 from core.physics.fit import (PAPER_WEIGHTS, fit_motion, inverse_dynamics_torques,  # noqa: E402
                               prepare_target)
-from core.physics.fit_data import (curve_agreement, grf_peaks, level_floor,  # noqa: E402
-                                   plate_forces_at_frames, plate_wrenches, stance_windows,
-                                   treadmill_to_overground)
+from core.physics.fit_data import (OPENSIM_ID_TORQUES, PLATE_SIDES,  # noqa: E402
+                                   curve_agreement, grf_peaks, level_floor,
+                                   plate_forces_at_frames, plate_strike_cycles, plate_wrenches,
+                                   stance_windows, treadmill_to_overground)
 from core.segmentation import gait_cycles  # noqa: E402
 from core.types import Motion3D  # noqa: E402
 
@@ -72,13 +73,8 @@ G = 9.81
 OPENSIM = ROOT / "sample_data" / "opensim"
 MASS_OPENSIM = 72.6
 MASS_CMU = 75.0
-#: model DOF, OpenSim ID column, sign that maps OpenSim's convention onto the model's
-TORQUES = {
-    "hip": ("thigh.flexion", "hip_flexion_{s}_moment", +1.0),
-    "knee": ("shank.flexion", "knee_angle_{s}_moment", -1.0),
-    "ankle": ("foot.flexion", "ankle_angle_{s}_moment", +1.0),
-}
-SIDES = {"r": "right", "l": "left"}
+TORQUES = OPENSIM_ID_TORQUES     # model DOF, OpenSim ID column, sign (core.physics.fit_data)
+SIDES = PLATE_SIDES
 
 
 def weights_for(kind: str, category: str, mass: float):
@@ -146,9 +142,8 @@ def validate_opensim(args, report: dict, figs: dict) -> None:
     cycles = gait_cycles(motion, side)
     if not cycles and side == "l":
         # the kinematic detector finds no whole left cycle here: use the left plate's strikes
-        from core.evaluation_pipeline import _left_cycles_from_plate
         fz = plate_forces_at_frames(motion)[SIDES[side]][:, 2]
-        cycles = _left_cycles_from_plate(fz, motion.fps)
+        cycles = plate_strike_cycles(fz, motion.fps)
     if not cycles:
         raise SystemExit(f"no {SIDES[side]} gait cycle found in the OpenSim walk")
     a, b = cycles[0]

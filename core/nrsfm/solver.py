@@ -474,6 +474,13 @@ def refine_cameras(e: np.ndarray, c: np.ndarray, w2: np.ndarray, rot: np.ndarray
     rot = np.array(rot, dtype=float)
     s = np.array(s, dtype=float)
     eye4 = np.eye(4)
+
+    def trial(grad, hess, r, sc):
+        """The damped Gauss-Newton step's rotations and scales."""
+        h = hess + (1e-12 + 1e-9 * np.trace(hess, axis1=1, axis2=2))[:, None, None] * eye4
+        step = -np.linalg.solve(h, grad[..., None])[..., 0]
+        return r @ _rodrigues(step[:, :3]), np.abs(sc + step[:, 3])
+
     if smooth <= 0:
         # frames are independent: a frame whose step was rejected would get the same step
         # again, so every later step only visits the frames that moved (same result, cheaper)
@@ -483,10 +490,7 @@ def refine_cameras(e: np.ndarray, c: np.ndarray, w2: np.ndarray, rot: np.ndarray
                 break
             e_a, c_a, w2_a, r_a, s_a = e[act], c[act], w2[act], rot[act], s[act]
             cost, grad, hess = _camera_gn_terms(e_a, c_a, w2_a, r_a, s_a)
-            h = hess + (1e-12 + 1e-9 * np.trace(hess, axis1=1, axis2=2))[:, None, None] * eye4
-            step = -np.linalg.solve(h, grad[..., None])[..., 0]
-            rot_new = r_a @ _rodrigues(step[:, :3])
-            s_new = np.abs(s_a + step[:, 3])
+            rot_new, s_new = trial(grad, hess, r_a, s_a)
             better = _camera_cost(e_a, c_a, w2_a, rot_new, s_new) < cost
             act = act[better]
             rot[act] = rot_new[better]
@@ -503,20 +507,16 @@ def refine_cameras(e: np.ndarray, c: np.ndarray, w2: np.ndarray, rot: np.ndarray
         for ix, e_c, c_c, w2_c in sub:
             cost, grad, hess = cost_all[ix], grad_all[ix], hess_all[ix]
             r_c = rot[ix]
-            if smooth > 0:
-                nb, cnt = _neighbour_sums(rot, valid)
-                nb, cnt = nb[ix], cnt[ix]
-                x = r_c.transpose(0, 2, 1) @ nb
-                grad[:, :3] += smooth * _axial(x)  # = -(x_21 - x_12, x_02 - x_20, x_10 - x_01)
-                hess[:, _D3, _D3] += (2.0 * smooth * cnt)[:, None]
-                cost = cost - 2.0 * smooth * (r_c * nb).sum(axis=(1, 2))
-            h = hess + (1e-12 + 1e-9 * np.trace(hess, axis1=1, axis2=2))[:, None, None] * eye4
-            step = -np.linalg.solve(h, grad[..., None])[..., 0]
-            rot_new = r_c @ _rodrigues(step[:, :3])
-            s_new = np.abs(s[ix] + step[:, 3])
-            cost_new = _camera_cost(e_c, c_c, w2_c, rot_new, s_new)
-            if smooth > 0:
-                cost_new = cost_new - 2.0 * smooth * (rot_new * nb).sum(axis=(1, 2))
+            # the temporal prior mu sum_n ||R_i - R_n||^2 with the other colour fixed
+            nb, cnt = _neighbour_sums(rot, valid)
+            nb, cnt = nb[ix], cnt[ix]
+            x = r_c.transpose(0, 2, 1) @ nb
+            grad[:, :3] += smooth * _axial(x)  # = -(x_21 - x_12, x_02 - x_20, x_10 - x_01)
+            hess[:, _D3, _D3] += (2.0 * smooth * cnt)[:, None]
+            cost = cost - 2.0 * smooth * (r_c * nb).sum(axis=(1, 2))
+            rot_new, s_new = trial(grad, hess, r_c, s[ix])
+            cost_new = _camera_cost(e_c, c_c, w2_c, rot_new, s_new) \
+                - 2.0 * smooth * (rot_new * nb).sum(axis=(1, 2))
             better = cost_new < cost
             if better.any():
                 moved = True

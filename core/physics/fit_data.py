@@ -20,12 +20,15 @@ that pair plate samples with frames take the whole trial and an explicit frame r
 broken -- knee r = 0.28, a 3.4 N m/kg offset: the plates were 37 frames early, and on the
 treadmill-corrected walk their centres of pressure 0.69 m behind the feet.)  Likewise
 :func:`treadmill_to_overground` must be given the whole trial.
+* :func:`plate_strike_cycles` -- gait cycles between two strikes of one plate.
 * :func:`curve_agreement`, :func:`grf_peaks` -- correlation, RMSE and peak errors.
+* :data:`OPENSIM_ID_TORQUES`, :data:`PLATE_SIDES` -- how the OpenSim subject01 reference maps
+  onto the model (ID columns and signs; plate names).
 """
 from __future__ import annotations
 
 from dataclasses import replace
-from typing import Dict, Optional, Sequence, Tuple
+from typing import Dict, List, Optional, Sequence, Tuple
 
 import numpy as np
 
@@ -34,6 +37,15 @@ from ..types import ForcePlate, Motion3D
 from .dynamics import point_wrenches
 
 FOOT_POINTS = ("l_heel", "l_toe", "r_heel", "r_toe")
+#: model DOF, OpenSim ID column and the sign that maps OpenSim's convention onto the model's
+#: (checked by our RNEA with the measured plates against Gait10dof18musc: r = 0.90-1.00)
+OPENSIM_ID_TORQUES = {
+    "hip": ("thigh.flexion", "hip_flexion_{s}_moment", +1.0),
+    "knee": ("shank.flexion", "knee_angle_{s}_moment", -1.0),
+    "ankle": ("foot.flexion", "ankle_angle_{s}_moment", +1.0),
+}
+#: side -> force-plate name of the OpenSim subject01 trial
+PLATE_SIDES = {"r": "right", "l": "left"}
 
 
 def _still_points(motion: Motion3D, max_speed: float) -> np.ndarray:
@@ -209,6 +221,16 @@ def plate_wrenches(model, motion: Motion3D, frames: Optional[Tuple[int, int]] = 
         w[:, seg, :3] += mo
         W += w
     return W
+
+
+def plate_strike_cycles(fz: np.ndarray, fps: float, threshold: float = 20.0,
+                        min_s: float = 0.6, max_s: float = 2.0) -> List[Tuple[int, int]]:
+    """Gait cycles (strike to the next strike, stop exclusive = next strike + 1) from the
+    upward crossings of ``threshold`` N of one plate's vertical force ``fz`` (F,)."""
+    on = np.nan_to_num(np.asarray(fz, dtype=float)) > threshold
+    strikes = np.flatnonzero(on[1:] & ~on[:-1]) + 1
+    return [(int(a), int(b) + 1) for a, b in zip(strikes[:-1], strikes[1:])
+            if min_s <= (b - a) / fps <= max_s]
 
 
 def curve_agreement(model: np.ndarray, reference: np.ndarray,
