@@ -11,6 +11,11 @@
    1.2 m/s, heel strike): wall time of :func:`core.physics.simulate` at the default tolerance
    and at the previous default, and of ``scipy.integrate.solve_ivp(method="RK45")`` on the same
    right-hand side, model and tolerances in the same run.
+   With Pinocchio installed (``pin``, requirements-dev.txt): the same body as a Pinocchio model
+   (``tools/pinocchio_ref.py``) gives the same-run references -- its compiled ABA called from
+   Python per state (row 1), and the same 1 s of walking with Pinocchio's ABA, frame kinematics
+   and Jacobians in the right-hand side integrated by our DP5 (section 2).  The goals are then
+   also stated as ratios to these references.
 3. Accuracy against a 1e-9 reference for rtol 1e-3 / 1e-4 / 1e-5 (the step-size trade-off).
 4. A batch of 64 perturbed walking simulations (a finite-difference Jacobian's worth).
 
@@ -30,6 +35,7 @@ from pathlib import Path
 import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
+sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "tools"))
 
 from core.physics import (BodyModel, ContactParams, SpringParams, contact_positions,  # noqa: E402
                           forward_dynamics, simulate)
@@ -43,6 +49,45 @@ LENGTHS = {"lumbar": 0.10, "thorax": 0.20, "neck": 0.25, "head": 0.15, "l_should
            "r_toe": 0.16}
 GOAL_BATCH_US = 10.0
 GOAL_WALK_S = 0.25
+
+
+class PinocchioRHS:
+    """The simulation right-hand side (Eq. 7 springs + Eq. 8 contact + gravity) with
+    Pinocchio's compiled ABA, frame kinematics and Jacobians (one state per call)."""
+
+    def __init__(self, model: BodyModel, springs, contact) -> None:
+        import pinocchio as pin
+        from tools.pinocchio_ref import pinocchio_model
+        self.pin = pin
+        self.m, _ = pinocchio_model(model)
+        names = model.segment_names
+        self.frames = [self.m.addFrame(pin.Frame(
+            f"c{c}", self.m.getJointId(f"{names[seg][0]}_foot.flexion"), 0,
+            pin.SE3(np.eye(3), np.asarray(loc, float)), pin.FrameType.OP_FRAME))
+            for c, (seg, loc) in enumerate(zip(model.contact_segment, model.contact_local))]
+        self.d = self.m.createData()
+        self.springs, self.contact = springs, contact
+
+    def aba(self, q, qd, tau):
+        return self.pin.aba(self.m, self.d, q, qd, tau)
+
+    def qdd(self, q, qd):
+        pin, m, d = self.pin, self.m, self.d
+        pin.forwardKinematics(m, d, q, qd)
+        pin.computeJointJacobians(m, d, q)
+        pin.updateFramePlacements(m, d)
+        pos = np.array([d.oMf[f].translation for f in self.frames])
+        vel = np.array([pin.getFrameVelocity(m, d, f, pin.LOCAL_WORLD_ALIGNED).linear
+                        for f in self.frames])
+        F = self.contact.forces(pos[None], vel[None])[0]
+        tau = self.springs.torques(q[None], qd[None])[0]
+        for f, Fc in zip(self.frames, F):
+            tau += pin.getFrameJacobian(m, d, f, pin.LOCAL_WORLD_ALIGNED)[:3].T @ Fc
+        return pin.aba(m, d, q, qd, tau)
+
+    def derivative(self, y):
+        y = y[0]
+        return np.concatenate([y[29:], self.qdd(y[:29], y[29:])])[None]
 
 
 def per_state(fn, batch: int, repeat: int) -> float:
@@ -103,6 +148,11 @@ def main(argv=None) -> None:
     springs = SpringParams(kappa=300.0, q_rest=0.0, damping=3.0)
     contact = ContactParams(kappa_v=3e4, d_v=300.0, d_h=300.0)
     rng = np.random.default_rng(0)
+    try:
+        pin_rhs = PinocchioRHS(model, springs, contact)
+    except ImportError:
+        pin_rhs = None
+        print("   (Pinocchio not installed: no compiled reference; pip install pin==2.7.0)")
 
     print("\n1. equations of motion, microseconds per state (min of repeats)")
     print(f"   {'':40s}{'single':>10s}{'batch 256':>12s}")
@@ -120,11 +170,22 @@ def main(argv=None) -> None:
             per_state(lambda: forward_dynamics(model, q, qd, tau), B, repeat))
         rows.setdefault("TMT J^T M J + solve (reference)", []).append(
             per_state(lambda: tmt_forward_dynamics(model, q, qd, tau), B, max(2, repeat // 2)))
+        if pin_rhs is not None:
+            rows.setdefault("Pinocchio ABA, compiled (reference)", []).append(
+                per_state(lambda: [pin_rhs.aba(q[i], qd[i], tau[i]) for i in range(B)], B,
+                          repeat))
+            rows.setdefault("Pinocchio RHS: ABA + springs+contact", []).append(
+                per_state(lambda: [pin_rhs.qdd(q[i], qd[i]) for i in range(B)], B, repeat))
     for name, (t1, t256) in rows.items():
         print(f"   {name:40s}{t1 * 1e6:10.1f}{t256 * 1e6:12.1f}")
     rhs256 = rows["simulation RHS (springs+contact+EOM)"][1] * 1e6
     print(f"   goal: <= {GOAL_BATCH_US:g} us/state in a batch of 256: "
           f"{'met' if rhs256 <= GOAL_BATCH_US else 'NOT met'} ({rhs256:.1f})")
+    if pin_rhs is not None:
+        ref = rows["Pinocchio ABA, compiled (reference)"][1] * 1e6
+        print(f"   same-run ratio: our batched RHS / Pinocchio's ABA per state = "
+              f"{rhs256 / ref:.2f} (goal <= {GOAL_BATCH_US / 10.6:.2f}, i.e. 10 us against the "
+              f"10.6 us the issue quotes: {'met' if rhs256 / ref <= GOAL_BATCH_US / 10.6 else 'NOT met'})")
 
     print("\n2. one second of walking-like motion with 8 contact points")
     q0, qd0, sets, ct = walking_setup(model)
@@ -145,6 +206,25 @@ def main(argv=None) -> None:
     wall = results[1e-4][0]
     print(f"   goal: <= {GOAL_WALK_S:g} s: {'met' if wall <= GOAL_WALK_S else 'NOT met'} "
           f"({wall:.3f} s at the default tolerance)")
+    if pin_rhs is not None:
+        from core.physics.integrate import IntegrationStats, dopri5
+
+        def run_pin():
+            y0 = np.concatenate([q0, qd0])
+            st = IntegrationStats()
+            for i, (ta, tb) in enumerate(((0.0, 0.5), (0.5, 1.0))):
+                f = PinocchioRHS(model, sets[i], ct)
+                te = t[(t >= ta) & (t <= tb)]
+                ys = dopri5(lambda tt, yy: f.derivative(yy), ta, y0[None], te, rtol=1e-4,
+                            atol=1e-6, max_step=0.01, stats=st)
+                y0 = ys[-1, 0]
+            return y0, st
+        w_pin, _, (y_end, st) = timed(run_pin, 2)
+        err = np.abs(y_end[:29] - results[1e-4][1].q[-1]).max()
+        print(f"   same walk, Pinocchio RHS in our DP5, rtol 0.0001: {w_pin:6.3f} s wall, "
+              f"{st.n_rhs} RHS; ratio ours / Pinocchio-backed {wall / w_pin:.2f} (goal: "
+              f"{GOAL_WALK_S:g} s on the machine the issue was written for); final-state "
+              f"difference {err:.1e}")
     try:
         from scipy.integrate import solve_ivp
     except ImportError:  # pragma: no cover
