@@ -39,6 +39,7 @@ def main(argv=None) -> int:
     ap.add_argument("--tracemalloc", action="store_true")
     ap.add_argument("--clip", default="07_01")
     ap.add_argument("--weights", choices=("paper", "per-kg"), default="per-kg")
+    ap.add_argument("--tracking", choices=("joints", "state"), default="joints")
     args = ap.parse_args(argv)
     m, _ = level_floor(Motion3D.load_npz(ROOT / "sample_data" / "mocap" / "walking"
                                          / f"{args.clip}.npz"))
@@ -50,6 +51,7 @@ def main(argv=None) -> int:
         w = (w[0], w[1] / 75.0 ** 2, w[2])
     kw = (dict(phase_iterations=3, grow_iterations=1, polish_iterations=0) if args.quick
           else dict(phase_iterations=10, grow_iterations=3, polish_iterations=3))
+    kw["tracking"] = args.tracking
     print(f"machine: {platform.processor() or platform.machine()}, {os.cpu_count()} cores, "
           f"load average {os.getloadavg()[0]:.2f}, numpy {np.__version__}")
     print(f"clip {args.clip} frames {a}-{b} ({b - a} frames, {(b - a) / clip.fps:.2f} s), "

@@ -36,7 +36,8 @@ def _train(args: argparse.Namespace) -> int:
     kw = dict(category=args.category, physics_category=args.physics, segment=args.segment,
               seed=args.seed, quick=args.quick, body_mass=args.body_mass, table=args.table,
               synthetic_variants=args.synthetic, synthetic_scale=args.synthetic_scale,
-              max_sequences=args.max_sequences, max_fit_seconds=args.max_fit_seconds)
+              max_sequences=args.max_sequences, max_fit_seconds=args.max_fit_seconds,
+              tracking=args.tracking, effort_weight=args.effort_weight)
     if args.cutoff_hz is not None:
         kw["cutoff_hz"] = None if args.cutoff_hz.lower() == "none" else float(args.cutoff_hz)
     for name in ("n_components", "n_bases", "ridge", "n_starts", "phase_iterations",
@@ -205,6 +206,10 @@ def main(argv: Optional[Sequence[str]] = None) -> int:
                     help="auto: gait cycles / lifts; none: every clip is one sequence")
     tr.add_argument("--quick", action="store_true", help="cap the SQP iterations (CI)")
     tr.add_argument("--seed", type=int, default=0)
+    tr.add_argument("--tracking", choices=("joints", "state"), default="joints",
+                    help="Eq. 10 state distance (joint-position metric or identity)")
+    tr.add_argument("--effort-weight", choices=("per-kg", "paper"), default="per-kg",
+                    help="Eq. 10 effort weight on torques in N m/kg (default) or N m")
     tr.add_argument("--nrsfm", type=Path, help="NRSfM model whose hyper-parameters to use")
     tr.add_argument("--k", dest="n_components", type=int, help="base poses")
     tr.add_argument("--b", dest="n_bases", type=int, help="DCT bases")

@@ -18,8 +18,10 @@ Steps (each deterministic given ``seed``)
    not give four); lifting, descent and rise split at the lowest point of the lift.
 5. **Theta_k** (:func:`core.physics.fit.fit_motion`): the body model with the sequence's mean
    bone lengths (:meth:`BodyModel.from_motion`, ``body_mass``, anthropometric ``table``), IK,
-   the Eq. (10) fit with the paper's weights of the category, SQP (``phase_iterations``,
-   ``polish_iterations``, ``n_starts``).  The fitted floor height is moved to z = 0 (the root
+   the Eq. (10) fit with the paper's weights of the category (the effort weight per kg of body
+   mass by default, ``effort_weight``), the joint-position state distance
+   (``tracking="joints"``, :func:`core.physics.fit.tracking_metric`), SQP
+   (``phase_iterations``, ``polish_iterations``, ``n_starts``).  The fitted floor height is moved to z = 0 (the root
    height ``q0[2]`` shifts with it: the dynamics are invariant to a vertical translation of
    body and floor together).  A fit whose final simulation diverged is left out of the joint
    space and listed under ``training["excluded"]``.
@@ -85,9 +87,9 @@ Cancel = Optional[Callable[[], bool]]
 # ----------------------------------------------------------------------------------------------
 #: Caps of ``quick=True``: no SQP iteration at all, i.e. Theta is the fit's linear
 #: inverse-dynamics initialisation (springs by bounded least squares per phase; Eq. 10 is
-#: evaluated, not optimised).  Measured on CMU 07_01 (one gait cycle) and 115_06 (one lift) it
-#: also tracks the mocap better than a few SQP iterations do with the current fit (see the
-#: training report in the model's metadata).
+#: evaluated, not optimised).  It tracks real gait cycles to about 20 cm (02_01, 07_01); two
+#: SQP iterations per phase with the joint-position state distance reach about 4 cm
+#: (docs/physics.md), which is what the bundled models use.
 QUICK = {"phase_iterations": 0, "grow_iterations": 0, "polish_iterations": 0, "n_starts": 1}
 
 @dataclass
@@ -114,6 +116,12 @@ class TrainSettings:
     n_starts, phase_iterations, polish_iterations, grow_iterations, method, cutoff_hz : fit
         settings
         (:func:`core.physics.fit.fit_motion`); None = that function's default.
+    tracking : {"joints", "state"}
+        State distance of Eq. 10 (:func:`core.physics.fit.fit_motion`).
+    effort_weight : {"per-kg", "paper"}
+        ``"paper"``: the paper's w1 on torques in N m; ``"per-kg"``: w1 / body_mass^2, i.e. the
+        paper's w1 on torques in N m / kg (the paper's subjects and units are not given; in N m
+        the effort term outweighs the tracking by two orders of magnitude on real gait).
     rtol, atol, max_step : integrator settings of the fits (inference uses the same).
     n_neighbors, knn_weights, knn_local, knn_ridge : k-NN settings of the inference.
     synthetic_variants, synthetic_scale : synthetic variants per real sequence and the std of
@@ -143,6 +151,8 @@ class TrainSettings:
     grow_iterations: Optional[int] = None
     method: Optional[str] = None
     cutoff_hz: Optional[float] = 6.0
+    tracking: str = "joints"
+    effort_weight: str = "per-kg"
     rtol: float = 1e-4
     atol: float = 1e-6
     max_step: float = 0.01
@@ -177,6 +187,9 @@ class TrainSettings:
             raise InvalidValueError(f"body_mass must be positive, got {self.body_mass}")
         if int(self.synthetic_variants) < 0:
             raise InvalidValueError("synthetic_variants must be >= 0")
+        if self.effort_weight not in ("per-kg", "paper"):
+            raise InvalidValueError(f"effort_weight must be 'per-kg' or 'paper', got "
+                                    f"{self.effort_weight!r}")
 
     @property
     def layout(self) -> PhaseLayout:
@@ -192,8 +205,12 @@ class TrainSettings:
         kw = {k: getattr(self, k) for k in ("n_starts", "phase_iterations",
                                             "polish_iterations", "grow_iterations", "method")
               if getattr(self, k) is not None}
+        from .physics.fit import PAPER_WEIGHTS
+        w = PAPER_WEIGHTS[self.physics_category]
+        if self.effort_weight == "per-kg":
+            w = (w[0], w[1] / float(self.body_mass) ** 2, w[2])
         kw.update(seed=self.seed, cutoff_hz=self.cutoff_hz, rtol=self.rtol, atol=self.atol,
-                  max_step=self.max_step)
+                  max_step=self.max_step, tracking=self.tracking, weights=tuple(w))
         return {k: v for k, v in kw.items() if k in accepted}
 
     def fit_key(self) -> dict:

@@ -97,6 +97,7 @@ def fit_kwargs(quick, args=None) -> dict:
         v = getattr(args, k, None) if args is not None else None
         if v is not None:
             kw[k] = int(v)
+    kw["tracking"] = getattr(args, "tracking", None) or "joints"
     return kw
 
 
@@ -413,6 +414,8 @@ def main(argv=None) -> int:
     ap.add_argument("--lifts", nargs="*", default=["115_02"], help="lifting clips")
     ap.add_argument("--weights", choices=("paper", "per-kg"), default="per-kg")
     ap.add_argument("--polish", choices=("contact", "all"), default="contact")
+    ap.add_argument("--tracking", choices=("joints", "state"), default="joints",
+                    help="Eq. 10 state distance (core.physics.fit.tracking_metric)")
     ap.add_argument("--starts", type=int, default=1)
     ap.add_argument("--phase-iterations", type=int, default=None)
     ap.add_argument("--grow-iterations", type=int, default=None)

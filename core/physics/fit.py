@@ -8,13 +8,28 @@ Eq. 8.  The fit minimises Eq. 10 exactly::
              + w1/T sum_t (tau_t . tau_t + taudot_t . taudot_t)          (effort + jerk, Eq. 7)
              + w2/T sum_t sum_c g_c,t |v_c,t^xy|^2                       (foot sliding)
 
-over the T frames of the clip, with ``[q, qd]_mod = D(Theta, t)`` the Dormand-Prince simulation
+over the T frames of the clip (the state distance ``|.|^2`` is the identity metric on [q, qd] with
+``tracking="state"``; the default ``tracking="joints"`` measures it in the joint-position metric
+of :func:`tracking_metric`, see below), with ``[q, qd]_mod = D(Theta, t)`` the Dormand-Prince simulation
 of the model from ``(q0, qdot0)``, ``tau_t`` the spring torques of the active phase, ``taudot``
 their time derivative by central differences over the frames, ``v_c^xy = (J_c qdot)_xy`` the
 horizontal velocity of contact point c and ``g_c = sigma(s2 (z0 - z_c))`` the contact gate of
 Eq. 8 (the paper sums "the velocity of the feet contact points on the ground"; the gate is the
 model's own on-the-ground indicator).  Paper weights (w0, w1, w2): (1, 1e-2, 1e-2) walking,
 (1, 5e-4, 1e-2) lifting.
+
+The state distance.  The paper sums ``|[q, qd]_mod - [q, qd]_targ|^2`` without saying how
+radians, metres, rad/s and m/s are weighed against each other.  Taken literally (identity
+metric), on real CMU gait cycles about 95 % of it is the internal joints' *velocity* error;
+the root position hardly counts (0.3 m of drift costs less than 0.1), and a fit lowers the
+objective while the body drifts and falls (07_01: 14.8 cm mean joint error after the SQP,
+02_01: 43.3 cm).  ``tracking="joints"`` keeps Eq. 10's form (a quadratic form in the state
+error) with the metric of the joint positions: ``A_t = J_t / sigma`` (J_t the Jacobian of the
+21 canonical joints at the target state of frame t, sigma = 3 cm; velocities times
+tau_v = 0.1 s; a small ridge), so the tracking term is, to first order, the summed squared
+joint-position and joint-velocity error.  With 2-3 SQP iterations per phase (150-250 s per
+cycle) 02_01 is then tracked to 3.7 cm (2 per phase) and 07_01 to 2.9 cm (3 per phase, one per
+growing horizon), against 20.8 / 19.5 cm for the inverse-dynamics initialisation.
 
 How it is made tractable (everything here is training-time code; scipy is imported lazily)
 ------------------------------------------------------------------------------------------
@@ -90,6 +105,8 @@ DAMPING_PER_INERTIA = 1.0e3
 KAPPA_V_MIN = 5.0e3
 #: Objective added for a simulation that diverged (scaled by 0.5 + the lost horizon fraction).
 DEAD_PENALTY = 1.0e6
+#: State distances of Eq. 10's first term (``tracking`` of :func:`fit_motion`).
+TRACKING = ("state", "joints")
 #: Initial contact parameters (per contact point): kappa_v N/m, d_v N s/m, d_h N s/m.
 CONTACT_INIT = (5.0e4, 5.0e2, 2.0e3)
 
@@ -256,9 +273,46 @@ def _weights(category: str, weights) -> Tuple[float, float, float]:
     return w  # type: ignore[return-value]
 
 
+def tracking_metric(model: BodyModel, q_targ: np.ndarray, sigma: float = 0.03,
+                    tau_v: float = 0.1, ridge: float = 0.05) -> Tuple[np.ndarray, np.ndarray]:
+    """The ``tracking="joints"`` state distance of Eq. 10: per-frame matrices (A_q, A_qd), each
+    (T, 63 + 29, 29), so that ``|A_q,t dq|^2 + |A_qd,t dqd|^2`` is the state error measured where
+    it shows.
+
+    ``A_q,t = [J_t / sigma; (ridge / sigma) 1]`` with ``J_t`` (63 x 29) the Jacobian of the 21
+    canonical joint positions at the target state of frame t: to first order ``|J_t dq|^2`` is
+    the summed squared joint-position error (m^2) that the coordinate error ``dq`` causes, and
+    ``|J_t dqd|^2`` the joint-velocity error ((m/s)^2).  ``sigma`` (m) is the error unit
+    (a 3 cm error of every joint costs 21), ``tau_v`` (s) the time scale that turns velocity
+    errors into position errors, and the small ridge (``ridge`` m per rad) keeps DOFs that a
+    pose cannot show (upper-arm rotation with a straight elbow) from drifting freely.  The
+    paper's "squared distance between states" with the identity metric (``tracking="state"``)
+    instead sums radians, metres, rad/s and m/s unweighted; on real gait cycles ~95 % of it is
+    then the internal joints' velocity error and the fit lets the body drift (see
+    docs/physics.md).
+    """
+    from .kinematics import joint_positions
+    q_t = np.asarray(q_targ, dtype=float)
+    kin = forward_kinematics(model, q_t)
+    pos = joint_positions(model, q_t)
+    J = point_jacobian(model, kin, np.asarray(model.site_segment), pos)   # (T, 21, 3, 29)
+    T = q_t.shape[0]
+    A = np.concatenate([J.reshape(T, -1, NDOF) / float(sigma),
+                        np.broadcast_to(np.eye(NDOF) * (float(ridge) / float(sigma)),
+                                        (T, NDOF, NDOF))], axis=1)
+    return A, A * float(tau_v)
+
+
+def _track(A: Optional[np.ndarray], d: np.ndarray) -> np.ndarray:
+    """``A_t d_t`` over (T, [B,] 29) errors (identity metric when ``A`` is None)."""
+    if A is None:
+        return d
+    return np.einsum("trj,t...j->t...r", A, d)
+
+
 def eq10_residuals(q_mod, qd_mod, q_targ, qd_targ, tau, fps: float, contact_vel_xy,
-                   contact_gate, weights: Sequence[float], n_total: Optional[int] = None
-                   ) -> np.ndarray:
+                   contact_gate, weights: Sequence[float], n_total: Optional[int] = None,
+                   metric: Optional[Tuple[np.ndarray, np.ndarray]] = None) -> np.ndarray:
     """Residual vector whose squared norm is Eq. 10, per frame: (T, [B,] 58 + 46 + 2 P).
 
     Parameters
@@ -271,6 +325,8 @@ def eq10_residuals(q_mod, qd_mod, q_targ, qd_targ, tau, fps: float, contact_vel_
     contact_gate : (T, [B,] P)     contact gates g in [0, 1]
     weights : (w0, w1, w2)
     n_total : int, optional        the T of Eq. 10 when these frames are part of a longer clip
+    metric : (A_q, A_qd), optional  state-distance matrices of these frames
+                                   (:func:`tracking_metric`; None: identity)
     """
     T = q_mod.shape[0]
     n = T if n_total is None else int(n_total)
@@ -280,18 +336,21 @@ def eq10_residuals(q_mod, qd_mod, q_targ, qd_targ, tau, fps: float, contact_vel_
     qdt = np.asarray(qd_targ).reshape((T,) + (1,) * extra + (NDOF,))
     taud = np.gradient(tau, 1.0 / fps, axis=0) if T > 1 else np.zeros_like(tau)
     slide = np.sqrt(np.clip(contact_gate, 0, None))[..., None] * contact_vel_xy
+    Aq, Aqd = (None, None) if metric is None else metric
     return np.concatenate([
-        np.sqrt(w0 / n) * (q_mod - qt), np.sqrt(w0 / n) * (qd_mod - qdt),
+        np.sqrt(w0 / n) * _track(Aq, q_mod - qt), np.sqrt(w0 / n) * _track(Aqd, qd_mod - qdt),
         np.sqrt(w1 / n) * tau, np.sqrt(w1 / n) * taud,
         np.sqrt(w2 / n) * slide.reshape(slide.shape[:-2] + (-1,))], axis=-1)
 
 
 def eq10_terms(q_mod, qd_mod, q_targ, qd_targ, tau, fps: float, contact_vel_xy, contact_gate,
-               weights: Sequence[float]) -> Dict[str, float]:
+               weights: Sequence[float],
+               metric: Optional[Tuple[np.ndarray, np.ndarray]] = None) -> Dict[str, float]:
     """The three weighted terms of Eq. 10 and their sum (single trajectory, (T, ...) arrays)."""
     T = q_mod.shape[0]
     w0, w1, w2 = weights
-    dq = np.concatenate([q_mod - q_targ, qd_mod - qd_targ], axis=-1)
+    Aq, Aqd = (None, None) if metric is None else metric
+    dq = np.concatenate([_track(Aq, q_mod - q_targ), _track(Aqd, qd_mod - qd_targ)], axis=-1)
     taud = np.gradient(tau, 1.0 / fps, axis=0) if T > 1 else np.zeros_like(tau)
     track = w0 / T * float(np.sum(dq * dq))
     effort = w1 / T * float(np.sum(tau * tau) + np.sum(taud * taud))
@@ -557,6 +616,9 @@ class FitResult:
     start_objectives : list of float
     ik_residual : dict or None
         Mean IK residual per target joint, m (when the target was a Motion3D).
+    tracking : str
+        The state distance of the fit (``fit_motion(tracking=...)``); ``objective`` and
+        ``terms`` use it.
     diverged : bool
         True when :func:`core.physics.simulate` rejected the final Theta (the simulation is then
         the frozen-member batch simulation).
@@ -588,10 +650,12 @@ class FitResult:
     diverged: bool = False
     message: str = ""
     ik_residual: Optional[Dict[str, float]] = None
+    tracking: str = "joints"
 
     def summary(self) -> dict:
         """JSON-ready numbers (no arrays)."""
-        return {"category": self.category, "objective": self.objective, "terms": self.terms,
+        return {"category": self.category, "tracking": self.tracking,
+                "objective": self.objective, "terms": self.terms,
                 "initial_objective": self.initial_objective,
                 "mean_joint_error_m": self.mean_joint_error,
                 "joint_error_m": self.joint_error, "tracking_rms": self.tracking_rms,
@@ -620,6 +684,7 @@ class _Problem:
         self.n_sims = 0
         self.n_batches = 0
         self.caps: Optional[Tuple[np.ndarray, np.ndarray]] = None
+        self.metric: Optional[Tuple[np.ndarray, np.ndarray]] = None
 
     def _cancel(self):
         if self.should_cancel is not None and self.should_cancel():
@@ -672,8 +737,9 @@ class _Problem:
         lab = self.labels[f0:f_end]
         tau = spring_torques(kap, rest, damp, lab, q, qd)
         _, vxy, gate = contact_kinematics(self.model, q, qd, self.floor, contact.s2)
+        metric = None if self.metric is None else tuple(A[f0:f_end] for A in self.metric)
         r = eq10_residuals(q, qd, self.q_t[f0:f_end], self.qd_t[f0:f_end], tau, self.fps, vxy,
-                           gate, self.w, n_total=self.T)
+                           gate, self.w, n_total=self.T, metric=metric)
         parts = [np.swapaxes(r, 0, 1).reshape(B, -1)]
         if tau_prev is not None and f0 >= 2:
             # jerk of the frames around the boundary, central differences across it
@@ -881,7 +947,8 @@ def fit_motion(model: BodyModel, target_q: Union[np.ndarray, Motion3D], fps: Opt
                floor_height: Optional[float] = None, phase_iterations: int = 10,
                grow_iterations: int = 3, lookahead_s: float = 0.1,
                polish_iterations: int = 3, polish: str = "contact",
-               method: str = "gauss-newton",
+               method: str = "gauss-newton", tracking: str = "joints",
+               tracking_sigma: float = 0.03, tracking_tau: float = 0.1,
                rtol: float = 1e-4, atol: float = 1e-6, max_step: float = 0.01,
                fd_step: float = 1e-4,
                progress: Optional[Callable[[float, str], None]] = None,
@@ -931,6 +998,11 @@ def fit_motion(model: BodyModel, target_q: Union[np.ndarray, Motion3D], fps: Opt
         Hessian, or scipy's ``SLSQP`` (BFGS Hessian).
     rtol, atol, max_step : float
         Integrator settings of the fitting simulations (the final simulation uses the same).
+    tracking : {"state", "joints"}
+        State distance of Eq. 10's first term: ``"state"`` the identity metric on
+        ``[q, qdot]`` (the paper's wording), ``"joints"`` the joint-position metric of
+        :func:`tracking_metric` (errors in units of ``tracking_sigma`` m, velocities times
+        ``tracking_tau`` s).
     fd_step : float
         Finite-difference step in scaled parameter units.
     progress, should_cancel : callables, optional
@@ -949,6 +1021,11 @@ def fit_motion(model: BodyModel, target_q: Union[np.ndarray, Motion3D], fps: Opt
         raise InvalidValueError(f"method must be one of {METHODS}, got {method!r}")
     if polish not in ("contact", "all"):
         raise InvalidValueError(f"polish must be 'contact' or 'all', got {polish!r}")
+    if tracking not in TRACKING:
+        raise InvalidValueError(f"tracking must be one of {TRACKING}, got {tracking!r}")
+    for name, v in (("tracking_sigma", tracking_sigma), ("tracking_tau", tracking_tau)):
+        if not (np.isfinite(v) and v > 0):
+            raise InvalidValueError(f"{name} must be positive, got {v}")
     motion = target_q if isinstance(target_q, Motion3D) else None
     q_t, qd_t, qdd_t, fps, ik_resid = prepare_target(model, target_q, fps,
                                                       cutoff_hz=cutoff_hz, target_qd=target_qd)
@@ -981,6 +1058,8 @@ def fit_motion(model: BodyModel, target_q: Union[np.ndarray, Motion3D], fps: Opt
     prob = _Problem(model, q_t, qd_t, fps, table, w, floor, rtol, atol, should_cancel,
                     max_step)
     prob.caps = caps
+    if tracking == "joints":
+        prob.metric = tracking_metric(model, q_t, tracking_sigma, tracking_tau)
     rng = np.random.default_rng(seed)
     history: List[dict] = []
     n_stages = P + (1 if polish_iterations > 0 else 0)
@@ -1042,7 +1121,9 @@ def fit_motion(model: BodyModel, target_q: Union[np.ndarray, Motion3D], fps: Opt
     theta = Theta.from_vector(np.concatenate([theta_v[:-3], np.maximum(theta_v[-3:], 0)]), P,
                               category)
     report(0.99, "final simulation")
-    result = _finish(model, theta, table, q_t, qd_t, fps, w, floor, rtol, atol, max_step, prob)
+    result = _finish(model, theta, table, q_t, qd_t, fps, w, floor, rtol, atol, max_step, prob,
+                     prob.metric)
+    result.tracking = tracking
     result.initial_objective = float(init_obj)
     result.history = history
     result.start_objectives = [float(x) for x in start_objs]
@@ -1059,9 +1140,13 @@ def fit_motion(model: BodyModel, target_q: Union[np.ndarray, Motion3D], fps: Opt
 def evaluate_theta(model: BodyModel, theta: Theta, target_q: np.ndarray, target_qd: np.ndarray,
                    fps: float, phases: Union[PhaseTable, Sequence[int]], *,
                    weights: Optional[Sequence[float]] = None, floor_height: float = 0.0,
-                   rtol: float = 1e-4, atol: float = 1e-6, max_step: float = 0.01) -> FitResult:
+                   rtol: float = 1e-4, atol: float = 1e-6, max_step: float = 0.01,
+                   tracking: str = "joints", tracking_sigma: float = 0.03,
+                   tracking_tau: float = 0.1) -> FitResult:
     """Simulate a given Theta and score it against a target exactly as :func:`fit_motion`
     reports its fits (no optimisation; ``n_simulations`` counts the one simulation)."""
+    if tracking not in TRACKING:
+        raise InvalidValueError(f"tracking must be one of {TRACKING}, got {tracking!r}")
     q_t = np.asarray(target_q, dtype=float)
     qd_t = np.asarray(target_qd, dtype=float)
     if q_t.ndim != 2 or q_t.shape[1] != NDOF or qd_t.shape != q_t.shape:
@@ -1071,15 +1156,18 @@ def evaluate_theta(model: BodyModel, theta: Theta, target_q: np.ndarray, target_
     check_theta(theta, theta.category, table.n_phases)
     w = _weights(theta.category, weights)
     t0 = time.perf_counter()
+    metric = (tracking_metric(model, q_t, tracking_sigma, tracking_tau)
+              if tracking == "joints" else None)
     res = _finish(model, theta, table, q_t, qd_t, fps, w, floor_height, rtol, atol, max_step,
-                  None)
+                  None, metric)
+    res.tracking = tracking
     res.wall_time = time.perf_counter() - t0
     res.n_simulations, res.n_batches = 1, 1
     return res
 
 
 def _finish(model, theta: Theta, table: PhaseTable, q_t, qd_t, fps, w, floor, rtol, atol,
-            max_step, prob) -> FitResult:
+            max_step, prob, metric=None) -> FitResult:
     F = q_t.shape[0]
     t = np.arange(F) / fps
     springs = theta.springs()
@@ -1105,7 +1193,7 @@ def _finish(model, theta: Theta, table: PhaseTable, q_t, qd_t, fps, w, floor, rt
     vel = np.einsum("fpij,fj->fpi", point_jacobian(model, kin, model.contact_segment, pos), qd)
     vxy = vel[..., :2]
     gate = sigmoid(contact.s2 * (floor - pos[..., 2]))
-    terms = eq10_terms(q, qd, q_t, qd_t, tau, fps, vxy, gate, w)
+    terms = eq10_terms(q, qd, q_t, qd_t, tau, fps, vxy, gate, w, metric)
     err = q - q_t
     rms = np.sqrt(np.mean(err ** 2, axis=0))
     jp = sim.joint_positions()

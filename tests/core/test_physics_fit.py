@@ -304,6 +304,42 @@ def test_fit_motion_bad_input(zero_g):
         fit_motion(zero_g, q, 60.0, phases=[0, 10, 20], theta0=_theta(2, "lifting"))
     with pytest.raises(InvalidValueError, match="method"):
         fit_motion(zero_g, q, 60.0, method="newton")
+    with pytest.raises(InvalidValueError, match="tracking"):
+        fit_motion(zero_g, q, 60.0, tracking="markers")
+    with pytest.raises(InvalidValueError, match="tracking_sigma"):
+        fit_motion(zero_g, q, 60.0, tracking="joints", tracking_sigma=0.0)
+
+
+def test_joint_tracking_metric_is_the_joint_position_error_to_first_order(model):
+    # |A_q dq|^2 = sum_j |p_j(q + dq) - p_j(q)|^2 / sigma^2 + the ridge, to first order in dq;
+    # |A_qd dqd|^2 the same for velocities times tau_v^2 (FK of q + dqd * eps, exact linear map)
+    from core.physics import joint_positions
+    from core.physics.fit import tracking_metric
+    rng = np.random.default_rng(5)
+    q = np.tile(model.neutral_q(), (3, 1)) + rng.normal(0, 0.3, (3, 29))
+    sigma, tau_v, ridge = 0.03, 0.1, 0.05
+    Aq, Aqd = tracking_metric(model, q, sigma, tau_v, ridge)
+    assert Aq.shape == (3, 63 + 29, 29)
+    np.testing.assert_allclose(Aqd, tau_v * Aq)
+    dq = rng.normal(0, 1e-6, (3, 29))
+    dp = joint_positions(model, q + dq) - joint_positions(model, q)
+    want = np.sum(dp ** 2, axis=(1, 2)) / sigma ** 2 + (ridge / sigma) ** 2 * np.sum(dq ** 2, 1)
+    got = np.sum(np.einsum("trj,tj->tr", Aq, dq) ** 2, axis=1)
+    np.testing.assert_allclose(got, want, rtol=1e-4)
+    # a root translation of 1 cm moves all 21 joints by 1 cm: 21 (1/3)^2 + the ridge
+    d = np.zeros((3, 29))
+    d[:, 1] = 0.01
+    np.testing.assert_allclose(np.sum(np.einsum("trj,tj->tr", Aq, d) ** 2, axis=1),
+                               21 * (0.01 / sigma) ** 2 + (ridge / sigma * 0.01) ** 2)
+    # eq10 with the metric = the metric applied to the state errors
+    w = (1.0, 0.0, 0.0)
+    z = np.zeros((3, 23))
+    r = eq10_residuals(q + d, q * 0, q, q * 0, z, 60.0, np.zeros((3, 8, 2)), np.zeros((3, 8)),
+                       w, metric=(Aq, Aqd))
+    terms = eq10_terms(q + d, q * 0, q, q * 0, z, 60.0, np.zeros((3, 8, 2)), np.zeros((3, 8)),
+                       w, metric=(Aq, Aqd))
+    assert np.isclose(np.sum(r ** 2), terms["tracking"])
+    assert np.isclose(terms["tracking"], 21 * (0.01 / sigma) ** 2 + (ridge / sigma * 0.01) ** 2)
 
 
 def test_fit_motion_can_be_cancelled_and_reports_progress(zero_g):
