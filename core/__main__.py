@@ -46,6 +46,8 @@ def _train(args: argparse.Namespace) -> int:
         if v is not None:
             kw[name] = v
     settings = TrainSettings(**kw)
+    if args.cache_only and args.cache is None:
+        raise SystemExit("--cache-only needs --cache DIR")
     t0 = time.perf_counter()
     last = [-1.0]
 
@@ -55,7 +57,8 @@ def _train(args: argparse.Namespace) -> int:
             last[0] = frac
 
     jm = train_joint_model([Path(p) for p in args.clips], settings,
-                           nrsfm_template=args.nrsfm, cache_dir=args.cache, progress=progress)
+                           nrsfm_template=args.nrsfm, cache_dir=args.cache, progress=progress,
+                           cache_only=args.cache_only)
     out = jm.save(args.out)
     tr = jm.training
     print(json.dumps({
@@ -230,6 +233,9 @@ def main(argv: Optional[Sequence[str]] = None) -> int:
     tr.add_argument("--max-fit-seconds", type=float,
                     help="stop a sequence's fit after this wall time and leave it out")
     tr.add_argument("--cache", type=Path, help="per-sequence fit cache folder (resumable)")
+    tr.add_argument("--cache-only", action="store_true",
+                    help="never fit: assemble from --cache, sequences without a cached fit are "
+                         "left out (an interrupted or split training)")
 
     rn = sub.add_parser("run", help="2D tracks -> 3D motion, torques, GRF, camera path")
     rn.add_argument("tracks", help="2D track file (CSV / JSON folder / npz)")

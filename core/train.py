@@ -468,8 +468,11 @@ def _cache_key(seq: TrainingSequence, settings: TrainSettings) -> str:
 
 def fit_sequence(seq: TrainingSequence, settings: TrainSettings, *,
                  cache_dir: Optional[PathLike] = None, progress: Progress = None,
-                 should_cancel: Cancel = None) -> SequenceFit:
-    """Body model, phases and Theta of one training sequence by Eq. 10 (see the module doc)."""
+                 should_cancel: Cancel = None, cache_only: bool = False) -> SequenceFit:
+    """Body model, phases and Theta of one training sequence by Eq. 10 (see the module doc).
+
+    ``cache_only``: never fit; a sequence without a cached fit raises :class:`SolverError`
+    (the training then lists it as excluded, "not fitted")."""
     from .physics import BodyModel, contact_positions
     from .physics.fit import fit_motion
     from .physics.phases import PhaseTable
@@ -488,6 +491,9 @@ def fit_sequence(seq: TrainingSequence, settings: TrainSettings, *,
                                    diagnostics={**d["diagnostics"], "cached": True})
             except (OSError, ValueError, KeyError):
                 pass  # unreadable cache entry: fit again (and overwrite it)
+    if cache_only:
+        raise SolverError(f"not fitted: no cached fit of these settings in {cache_dir} "
+                          "(cache_only)", path=seq.file, frame=seq.start)
     edges, how = sequence_phase_edges(seq, layout, settings.physics_category)
     deadline = (None if settings.max_fit_seconds is None
                 else time.perf_counter() + float(settings.max_fit_seconds))
@@ -682,7 +688,7 @@ def train_joint_model(clips: Sequence[Union[PathLike, Tuple[str, str, Motion3D, 
                       settings: TrainSettings, *,
                       nrsfm_template: Optional[Union[PathLike, MotionModel]] = None,
                       cache_dir: Optional[PathLike] = None, progress: Progress = None,
-                      should_cancel: Cancel = None) -> JointModel:
+                      should_cancel: Cancel = None, cache_only: bool = False) -> JointModel:
     """Train a category's joint model (the module doc lists the steps).
 
     Parameters
@@ -694,6 +700,10 @@ def train_joint_model(clips: Sequence[Union[PathLike, Tuple[str, str, Motion3D, 
         the settings' (the PCA itself is refitted on ``clips``).
     cache_dir : path, optional
         Per-sequence fit cache (resumable training).
+    cache_only : bool
+        Assemble from ``cache_dir`` only: sequences without a cached fit are excluded
+        ("not fitted"), e.g. to build a model from an interrupted or split training (the
+        base poses still use every clip).
     progress : callable(fraction, message), optional
     should_cancel : callable() -> bool, optional
 
@@ -742,7 +752,7 @@ def train_joint_model(clips: Sequence[Union[PathLike, Tuple[str, str, Motion3D, 
                                                       f"fit {i + 1}/{n}: {m}"))
         try:
             fit = fit_sequence(seq, settings, cache_dir=cache_dir, progress=sub,
-                               should_cancel=should_cancel)
+                               should_cancel=should_cancel, cache_only=cache_only)
         except CancelledError:
             raise
         except MonoKineticsError as exc:
@@ -783,7 +793,8 @@ def train_joint_model(clips: Sequence[Union[PathLike, Tuple[str, str, Motion3D, 
                 "fit_time_per_sequence_s": {"mean": float(np.mean(times)) if times else None,
                                             "max": float(np.max(times)) if times else None,
                                             "n": len(times)},
-                "total_time_s": total, "versions": _versions()}
+                "total_time_s": total, "cache_only": bool(cache_only),
+                "versions": _versions()}
     jm = assemble(kept, fits, motion_model, settings, training=training)
     report(1.0, f"joint model: {jm.n_sequences} sequence(s) in {total:.1f} s")
     return jm

@@ -329,7 +329,8 @@ def test_heldout_cmu_walk(walking):
     and on the ground, and its 3D error is reported next to the NRSfM stage's."""
     from core.train import canonicalise, leave_out, load_clips
     clips = load_clips(sorted((ROOT / "sample_data" / "mocap" / "walking").glob("*.npz")))
-    held = "07_01"
+    held = "06_01"
+    assert any(s["clip"] == held for s in walking.sequences)
     jm = leave_out(walking, clips, [held])
     assert held not in jm.clips
     seq = next(s for s in walking.sequences if s["clip"] == held)

@@ -160,6 +160,35 @@ def test_training_is_deterministic_and_cached(trained, synthetic_files):
     assert [c["clip"] for c in tr["clips"]] == ["posture0", "posture1"]
 
 
+def test_cache_only_assembles_what_is_cached(trained, synthetic_files, tmp_path):
+    jm, out, cache, argv = trained
+    # a cache holding only the first clip's fit: the second sequence is left out, not fitted
+    part = tmp_path / "part"
+    part.mkdir()
+    first = sorted(Path(cache).glob("posture0_*.json"))
+    assert len(first) == 1
+    (part / first[0].name).write_text(first[0].read_text())
+    out2 = tmp_path / "model2"
+    argv2 = [a for a in argv]
+    argv2[argv2.index("--cache") + 1] = str(part)
+    argv2[argv2.index("--out") + 1] = str(out2)
+    assert main(argv2 + ["--cache-only"]) == 0
+    jm2 = JointModel.load(out2)
+    assert [s["clip"] for s in jm2.sequences] == ["posture0"]
+    np.testing.assert_array_equal(jm2.theta[0], jm.theta[0])
+    tr = json.loads((out2 / "jointmodel.json").read_text())["training"]
+    assert tr["cache_only"] is True
+    assert [e["clip"] for e in tr["excluded"]] == ["posture1"]
+    assert "not fitted" in tr["excluded"][0]["reason"]
+    # nothing cached at all: a clear failure, no model written
+    empty = tmp_path / "empty"
+    empty.mkdir()
+    argv2[argv2.index("--cache") + 1] = str(empty)
+    argv2[argv2.index("--out") + 1] = str(tmp_path / "model3")
+    assert main(argv2 + ["--cache-only"]) != 0
+    assert not (tmp_path / "model3").exists()
+
+
 def test_leave_out_refits_pca_not_theta(synthetic):
     jm, motions, _ = synthetic
     clips = [(f"posture{i}", "<synthetic>", m, {}) for i, m in enumerate(motions)]
