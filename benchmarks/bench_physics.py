@@ -57,14 +57,10 @@ class PinocchioRHS:
 
     def __init__(self, model: BodyModel, springs, contact) -> None:
         import pinocchio as pin
-        from tools.pinocchio_ref import pinocchio_model
+        from tools.pinocchio_ref import add_contact_frames, pinocchio_model
         self.pin = pin
         self.m, _ = pinocchio_model(model)
-        names = model.segment_names
-        self.frames = [self.m.addFrame(pin.Frame(
-            f"c{c}", self.m.getJointId(f"{names[seg][0]}_foot.flexion"), 0,
-            pin.SE3(np.eye(3), np.asarray(loc, float)), pin.FrameType.OP_FRAME))
-            for c, (seg, loc) in enumerate(zip(model.contact_segment, model.contact_local))]
+        self.frames = add_contact_frames(self.m, model)
         self.d = self.m.createData()
         self.springs, self.contact = springs, contact
 

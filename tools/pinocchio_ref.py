@@ -61,3 +61,15 @@ def pinocchio_model(body: BodyModel):
     if names != list(sk.DOF_NAMES):
         raise AssertionError(f"pinocchio joint order {names} != DOF_NAMES")
     return model, model.createData()
+
+
+def add_contact_frames(pmodel, body: BodyModel) -> list:
+    """Add one Pinocchio operational frame per contact point of ``body`` (on the last joint of
+    its foot) to ``pmodel``; returns the frame ids in ``body.contact_names`` order.  Call
+    ``pmodel.createData()`` afterwards."""
+    import pinocchio as pin
+    names = body.segment_names
+    return [pmodel.addFrame(pin.Frame(
+        f"c{c}", pmodel.getJointId(f"{names[seg]}.flexion"), 0,
+        pin.SE3(np.eye(3), np.asarray(loc, float)), pin.FrameType.OP_FRAME))
+        for c, (seg, loc) in enumerate(zip(body.contact_segment, body.contact_local))]

@@ -21,7 +21,7 @@ if os.environ.get("MONOKINETICS_REQUIRE_BPY") == "1":
 else:
     pin = pytest.importorskip("pinocchio")
 
-from tools.pinocchio_ref import pinocchio_model  # noqa: E402
+from tools.pinocchio_ref import add_contact_frames, pinocchio_model  # noqa: E402
 
 
 @pytest.fixture(scope="module")
@@ -74,17 +74,7 @@ def test_mass_matrix_and_inverse_dynamics_match_pinocchio(body, pmodel):
 
 def test_simulation_rhs_with_springs_and_contact_matches_pinocchio(body, pmodel):
     m, d = pmodel
-    # contact points as Pinocchio frames on the last joint of each foot
-    ids = []
-    foot_joint = {}
-    for name in ("l_foot.flexion", "r_foot.flexion"):
-        foot_joint[name] = m.getJointId(name)
-    seg_names = body.segment_names
-    for c, (seg, loc) in enumerate(zip(body.contact_segment, body.contact_local)):
-        jname = "l_foot.flexion" if seg_names[seg] == "l_foot" else "r_foot.flexion"
-        ids.append(m.addFrame(pin.Frame(f"c{c}", foot_joint[jname], 0,
-                                        pin.SE3(np.eye(3), np.asarray(loc, float)),
-                                        pin.FrameType.OP_FRAME)))
+    ids = add_contact_frames(m, body)                 # contact points as Pinocchio frames
     d = m.createData()
     rng = np.random.default_rng(4)
     springs = SpringParams(kappa=rng.uniform(0, 200, 23), q_rest=rng.normal(0, 0.3, 23),
