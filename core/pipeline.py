@@ -79,6 +79,12 @@ ModelLike = Union[JointModel, str, "object"]
 WARP_RATIO = 1.25
 #: Stages timed in ``timings`` (seconds).
 STAGES = ("nrsfm", "knn", "body", "simulation", "camera", "analysis")
+#: Smallest integrator step of the inference simulations, s.  Healthy walking and lifting
+#: phases need >= ~1e-5 s (the stiff contact); a candidate whose steps shrink below this is
+#: stiffening towards a singularity (a member of a per-phase batch is then dropped, a single
+#: simulation fails with the frame).  The fits' floor, 1e-9 s, let one such member hold a
+#: 100-frame walk at ~1e-9 s steps for a minute (`docs/evaluation.md`, timing).
+MIN_STEP = 1e-6
 
 _NINT = sk.N_INTERNAL_DOF
 
@@ -126,7 +132,8 @@ def adapt_theta(theta_vector: np.ndarray, body: BodyModel, jm: JointModel, *,
 
 def _greedy_phase_simulation(body: BodyModel, thetas: List[Theta], edges: np.ndarray,
                              fps: float, rough_c: np.ndarray, clip_frames: int, *, rtol: float,
-                             atol: float, max_step: float, should_cancel: Cancel = None
+                             atol: float, max_step: float, min_step: float = MIN_STEP,
+                             should_cancel: Cancel = None
                              ) -> Generator[int, None,
                                             Tuple[SimulationResult, List[int], List[float]]]:
     """Phase by phase, the spring set (of ``thetas``) that keeps the motion closest to the
@@ -180,7 +187,8 @@ def _greedy_phase_simulation(body: BodyModel, thetas: List[Theta], edges: np.nda
                           damping=np.stack([s[p].damping for s in sets]))
         try:
             bs = simulate_batch(body, y0, t_all[frames], [sp], ct, rtol=rtol, atol=atol,
-                                max_step=max_step, should_cancel=should_cancel)
+                                max_step=max_step, min_step=min_step,
+                                should_cancel=should_cancel)
         except SolverError as exc:
             raise SolverError(f"phase {p}: {exc.message}", frame=a) from None
         if not bs.alive.any():
@@ -214,7 +222,7 @@ def _greedy_phase_simulation(body: BodyModel, thetas: List[Theta], edges: np.nda
 
 def simulate_clip(body: BodyModel, theta: Theta, edges: np.ndarray, fps: float, *,
                   rtol: float = 1e-4, atol: float = 1e-6, max_step: float = 0.01,
-                  should_cancel: Cancel = None
+                  min_step: float = MIN_STEP, should_cancel: Cancel = None
                   ) -> Generator[Tuple[int, SimulationResult], None, SimulationResult]:
     """Simulate ``theta`` over the frames ``0 .. edges[-1] - 1`` phase by phase.
 
@@ -237,7 +245,8 @@ def simulate_clip(body: BodyModel, theta: Theta, edges: np.ndarray, fps: float, 
         frames = np.arange(a, b if last else b + 1)
         try:
             part = simulate(body, y_q, y_qd, frames / fps, springs[p], contact, rtol=rtol,
-                            atol=atol, max_step=max_step, should_cancel=should_cancel)
+                            atol=atol, max_step=max_step, min_step=min_step,
+                            should_cancel=should_cancel)
         except SolverError as exc:
             frame = a + int(exc.frame) if exc.frame is not None else a
             raise SolverError(f"phase {p}: {exc.message}", frame=frame) from None

@@ -163,7 +163,8 @@ def dopri5(fun: Callable[[float, np.ndarray], np.ndarray], t0: float, y0: np.nda
         h = min(100 * h0, h1)
     else:
         h = float(first_step)
-    h = min(h, max_step, span)
+    # the initial guess never starts below the floor (only rejections may take h there)
+    h = min(max(h, min_step), max_step, span)
     K = np.empty((7,) + y.shape)
     rejected_last = False
     nonfinite, bad_member = False, 0

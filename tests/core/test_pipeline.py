@@ -428,3 +428,31 @@ def test_warp_simulation_scales_time():
     np.testing.assert_allclose(np.gradient(w.q, 0.1, axis=0), w.qd, atol=1e-9)
     np.testing.assert_allclose(w.phase_times, [0.8], atol=1e-12)
     assert w.joint_positions().shape == (21, 21, 3)
+
+
+def test_stiffening_simulation_stops_at_the_step_floor(synthetic):
+    """A Theta whose springs need steps below the inference floor (MIN_STEP) is a typed
+    error naming the frame (not a minute-long crawl at 1e-9 s steps); in the per-phase choice
+    such a candidate is dropped and the others go on."""
+    from core.physics import BodyModel
+    from core.pipeline import MIN_STEP, _greedy_phase_simulation, simulate_clip
+    jm, motions, thetas = synthetic
+    body = BodyModel.from_motion(motions[0], 75.0)
+    edges = np.array([0, S.N_FRAMES // 2, S.N_FRAMES])
+    kappa = thetas[1].kappa.copy()
+    kappa[1] *= 1e10                    # phase 1's springs: a stability limit far below 1e-6 s
+    stiff = replace(thetas[1], kappa=kappa)
+    with pytest.raises(SolverError, match=f"phase 1: step size fell below {MIN_STEP:g}") as exc:
+        list(simulate_clip(body, stiff, edges, S.FPS))
+    assert exc.value.frame == edges[1]
+    target = motions[1].positions - motions[1].positions.mean(axis=1, keepdims=True)
+    gen = _greedy_phase_simulation(body, [thetas[0], stiff, thetas[2]], edges, S.FPS, target,
+                                   S.N_FRAMES, rtol=1e-4, atol=1e-6, max_step=0.01)
+    while True:
+        try:
+            next(gen)
+        except StopIteration as stop:
+            sim, chosen, _ = stop.value
+            break
+    assert chosen[1] != 1
+    assert np.isfinite(sim.q).all()
