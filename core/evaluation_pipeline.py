@@ -1211,6 +1211,9 @@ def main(argv: Optional[Sequence[str]] = None) -> int:
                     help="phase (default): per motion phase, the k-NN regression's or a neighbour's springs, "
                          "whichever keeps the motion closest to the clip's NRSfM; best: one whole "
                          "Theta chosen that way; first: the paper's regression only")
+    ap.add_argument("--timing-only", action="store_true",
+                    help="only the time per stage of a 100-frame clip (the full model, 3 "
+                         "repeats): writes <name>_timing.json")
     ap.add_argument("--quick", action="store_true",
                     help="3 sequences, one seed, noise 0/20 %%, occlusion 0/40 %%, 3 camera "
                          "paths, 2 subject01 cameras, 1 E_lv camera, no mocap fit")
@@ -1236,6 +1239,21 @@ def main(argv: Optional[Sequence[str]] = None) -> int:
             st.max_sequences = args.max_sequences
         t0 = time.perf_counter()
         last = [-1.0]
+        if args.timing_only:
+            tests = _test_sequences(jm, clips, st.include_synthetic)
+            timing = _timing(jm, clips, tests, st, lambda msg: print(
+                f"[{time.perf_counter() - t0:7.1f} s] {msg}", flush=True))
+            timing["machine"] = dict(platform=platform.platform(), cpu_count=os.cpu_count(),
+                                     load_average=os.getloadavg()[0]
+                                     if hasattr(os, "getloadavg") else None)
+            timing["model"] = str(args.model)
+            name = args.name or f"pipeline_{args.category}"
+            args.out.mkdir(parents=True, exist_ok=True)
+            path = args.out / f"{name}_timing.json"
+            path.write_text(json.dumps(_jsonable(timing), indent=1, allow_nan=False))
+            print(json.dumps(_jsonable(timing), indent=1))
+            print(f"-> {path}")
+            return 0
 
         def progress(frac: float, msg: str) -> None:
             print(f"[{time.perf_counter() - t0:7.1f} s] {100 * frac:5.1f} %  {msg}", flush=True)
