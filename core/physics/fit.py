@@ -672,10 +672,11 @@ class _Problem:
     """Eq. 10 over a clip, evaluated for batches of flat Theta vectors."""
 
     def __init__(self, model, q_t, qd_t, fps, table, weights, floor, rtol, atol,
-                 should_cancel, max_step):
+                 should_cancel, max_step, min_step=1e-9):
         self.model, self.q_t, self.qd_t, self.fps = model, q_t, qd_t, fps
         self.table, self.w, self.floor = table, weights, floor
         self.rtol, self.atol, self.max_step = rtol, atol, max_step
+        self.min_step = min_step
         self.should_cancel = should_cancel
         self.T = q_t.shape[0]
         self.P = table.n_phases
@@ -729,7 +730,7 @@ class _Problem:
         sim = simulate_batch(self.model, y0, t, sets, contact,
                              phase_times=e[k0 + 1:k1 + 1] / self.fps, t0=f0 / self.fps,
                              rtol=self.rtol, atol=self.atol, max_step=self.max_step,
-                             should_cancel=self.should_cancel)
+                             min_step=self.min_step, should_cancel=self.should_cancel)
         self.n_sims += B
         self.n_batches += 1
         n = f_end - f0
@@ -950,7 +951,7 @@ def fit_motion(model: BodyModel, target_q: Union[np.ndarray, Motion3D], fps: Opt
                method: str = "gauss-newton", tracking: str = "joints",
                tracking_sigma: float = 0.03, tracking_tau: float = 0.1,
                rtol: float = 1e-4, atol: float = 1e-6, max_step: float = 0.01,
-               fd_step: float = 1e-4,
+               min_step: float = 1e-6, fd_step: float = 1e-4,
                progress: Optional[Callable[[float, str], None]] = None,
                should_cancel: Optional[Callable[[], bool]] = None) -> FitResult:
     """Fit Theta to a target motion by Eq. 10 (see the module docstring for the method).
@@ -998,6 +999,12 @@ def fit_motion(model: BodyModel, target_q: Union[np.ndarray, Motion3D], fps: Opt
         Hessian, or scipy's ``SLSQP`` (BFGS Hessian).
     rtol, atol, max_step : float
         Integrator settings of the fitting simulations (the final simulation uses the same).
+    min_step : float
+        Step floor of the batched fitting simulations (s): a member whose steps fall below it
+        is frozen (:func:`core.physics.fit_sim.simulate_batch`).  Healthy walking and lifting
+        phases step >= ~1e-5 s; at the earlier floor of 1e-9 s one stiffening member of a
+        finite-difference batch held the whole batch at ~1e-9 s steps (the 115_09 lift: 1016 s
+        at 1e-9 s, 277 s at 1e-6 s under a heavier load, the same 3.1 cm tracking error).
     tracking : {"state", "joints"}
         State distance of Eq. 10's first term: ``"state"`` the identity metric on
         ``[q, qdot]`` (the paper's wording), ``"joints"`` the joint-position metric of
@@ -1056,7 +1063,7 @@ def fit_motion(model: BodyModel, target_q: Union[np.ndarray, Motion3D], fps: Opt
         init = Theta(q_t[0], qd_t[0], kap, rest, damp, *CONTACT_INIT,
                      category=category).to_vector()
     prob = _Problem(model, q_t, qd_t, fps, table, w, floor, rtol, atol, should_cancel,
-                    max_step)
+                    max_step, min_step)
     prob.caps = caps
     if tracking == "joints":
         prob.metric = tracking_metric(model, q_t, tracking_sigma, tracking_tau)
