@@ -65,7 +65,7 @@ from core.physics.fit import (PAPER_WEIGHTS, fit_motion, inverse_dynamics_torque
 from core.physics.fit_data import (OPENSIM_ID_TORQUES, PLATE_SIDES,  # noqa: E402
                                    curve_agreement, grf_peaks, level_floor,
                                    plate_forces_at_frames, plate_strike_cycles, plate_wrenches,
-                                   stance_windows, treadmill_to_overground)
+                                   complete_stances, treadmill_to_overground)
 from core.segmentation import gait_cycles  # noqa: E402
 from core.types import Motion3D  # noqa: E402
 
@@ -195,8 +195,7 @@ def validate_opensim(args, report: dict, figs: dict) -> None:
              "stance": curve_agreement(fz, fz_ref[s], stance[s]),
              "id_estimated_contact_cycle": curve_agreement(fz_init, fz_ref[s]),
              "peaks": [grf_peaks(fz, fz_ref[s], win)
-                       for win in stance_windows(fz_ref[s], 20.0 / bw * 100)
-                       if win[1] - win[0] >= 10 and win[0] > 0 and win[1] < b - a]}
+                       for win in complete_stances(fz_ref[s], 20.0 / bw * 100)]}
         grf[s] = g
     res["vertical_grf_percent_bw"] = grf
     knee_r = [res["torques_fit"][f"knee_{s}"]["cycle"]["r"] for s in SIDES]

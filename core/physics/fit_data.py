@@ -271,6 +271,28 @@ def stance_windows(force_z: np.ndarray, threshold: float) -> list:
     return out
 
 
+def complete_stances(force_z: np.ndarray, threshold: float, min_frames: int = 10,
+                     edge_fraction: float = 0.25) -> list:
+    """The stance windows of :func:`stance_windows` that lie whole inside the clip.
+
+    A window touching the clip's first (last) frame is complete only when the force there is
+    below ``edge_fraction`` of the window's peak: the foot is just landing (leaving), as on a
+    cycle cut at that foot's strike; a stance cut mid-way carries most of the body weight at
+    the cut.  Windows shorter than ``min_frames`` are dropped."""
+    fz = np.asarray(force_z, dtype=float)
+    out = []
+    for a, b in stance_windows(fz, threshold):
+        if b - a < min_frames:
+            continue
+        peak = float(np.nanmax(fz[a:b]))
+        if a == 0 and not fz[0] < edge_fraction * peak:
+            continue
+        if b == len(fz) and not fz[-1] < edge_fraction * peak:
+            continue
+        out.append((a, b))
+    return out
+
+
 def grf_peaks(model_fz: np.ndarray, ref_fz: np.ndarray, window: Tuple[int, int]
               ) -> Dict[str, float]:
     """The two vertical-GRF peaks of one stance ``window``: the reference's maxima in the first

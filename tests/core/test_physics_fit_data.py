@@ -9,6 +9,7 @@ import pytest
 from core.errors import InvalidValueError, ShapeError
 from core.physics.fit_data import (curve_agreement, grf_peaks, level_floor,
                                    plate_forces_at_frames, stance_windows,
+                                   complete_stances,
                                    treadmill_to_overground)
 from core.types import ForcePlate, Motion3D
 
@@ -105,6 +106,13 @@ def test_curve_agreement_and_peaks_by_hand():
     ref = np.array([0, 5, 10, 6, 7, 12, 3, 0.0])
     mod = np.array([0, 4, 8, 6, 7, 15, 3, 0.0])
     assert stance_windows(ref, 1.0) == [(1, 7)]
+    # whole stances only: one landing at the clip's first frame counts (2 of a 12 peak), one
+    # cut mid-way (10 of 12 at the last frame) does not, nor one shorter than min_frames
+    land = np.array([2.0, 8, 12, 9, 10, 11, 4, 0, 0, 0, 5, 10, 12, 10.0])
+    assert stance_windows(land, 1.0) == [(0, 7), (10, 14)]
+    assert complete_stances(land, 1.0, min_frames=3) == [(0, 7)]
+    assert complete_stances(land, 1.0, min_frames=8) == []
+    assert complete_stances(np.r_[[11.0], land[1:]], 1.0, min_frames=3) == []
     p = grf_peaks(mod, ref, (1, 7))
     np.testing.assert_allclose([p["first_reference"], p["second_reference"]], [10, 12])
     np.testing.assert_allclose([p["first_rel_error"], p["second_rel_error"]],
