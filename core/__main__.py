@@ -37,6 +37,7 @@ def _train(args: argparse.Namespace) -> int:
               seed=args.seed, quick=args.quick, body_mass=args.body_mass, table=args.table,
               synthetic_variants=args.synthetic, synthetic_scale=args.synthetic_scale,
               max_sequences=args.max_sequences, max_fit_seconds=args.max_fit_seconds,
+              max_fit_error=args.max_fit_error,
               tracking=args.tracking, effort_weight=args.effort_weight)
     if args.cutoff_hz is not None:
         kw["cutoff_hz"] = None if args.cutoff_hz.lower() == "none" else float(args.cutoff_hz)
@@ -232,6 +233,9 @@ def main(argv: Optional[Sequence[str]] = None) -> int:
     tr.add_argument("--max-sequences", type=int, help="use only the first N sequences")
     tr.add_argument("--max-fit-seconds", type=float,
                     help="stop a sequence's fit after this wall time and leave it out")
+    tr.add_argument("--max-fit-error", type=float,
+                    help="leave out sequences whose fitted Theta tracks its mocap worse than "
+                         "this mean joint error (m)")
     tr.add_argument("--cache", type=Path, help="per-sequence fit cache folder (resumable)")
     tr.add_argument("--cache-only", action="store_true",
                     help="never fit: assemble from --cache, sequences without a cached fit are "

@@ -131,6 +131,9 @@ class TrainSettings:
     max_fit_seconds : a fit running longer (wall time) is stopped and its sequence left out
         (listed in ``training["excluded"]``).  Slow fits are stiff Thetas, and a stiff Theta
         would make every inference that picks it just as slow.
+    max_fit_error : a sequence whose fitted Theta tracks its own mocap worse than this mean
+        joint error (m) is left out (listed in ``training["excluded"]``): a Theta that does not
+        reproduce its motion gives the k-NN a wrong physical parameter for that motion.
     """
 
     category: str
@@ -166,6 +169,7 @@ class TrainSettings:
     max_cycle_s: float = 2.0
     max_sequences: Optional[int] = None
     max_fit_seconds: Optional[float] = None
+    max_fit_error: Optional[float] = None
 
     def __post_init__(self) -> None:
         from .physics.phases import CATEGORIES
@@ -760,8 +764,21 @@ def train_joint_model(clips: Sequence[Union[PathLike, Tuple[str, str, Motion3D, 
                              "reason": f"fit failed: {exc}"})
             continue
         dt = time.perf_counter() - t0
+        if fit.diagnostics.get("cached"):
+            # the fit's own wall time (when it was made), not the time to read the cache
+            dt = float(fit.diagnostics.get("sequence_time_s",
+                                           fit.diagnostics.get("wall_time_s", dt)))
         times.append(dt)
         fit.diagnostics["sequence_time_s"] = dt
+        err = fit.diagnostics.get("mean_joint_error_m")
+        if settings.max_fit_error is not None and not (
+                err is not None and err <= settings.max_fit_error):
+            excluded.append({"clip": seq.clip, "frames": [seq.start, seq.stop],
+                             "reason": f"fit error {err:.3f} m > max_fit_error "
+                                       f"{settings.max_fit_error:g} m", "fit": fit.diagnostics})
+            report(hi, f"{seq.label()}: mean joint error {err:.3f} m above max_fit_error; "
+                       "left out")
+            continue
         if fit.diagnostics.get("diverged"):
             excluded.append({"clip": seq.clip, "frames": [seq.start, seq.stop],
                              "reason": fit.diagnostics.get("message", "diverged"),

@@ -180,6 +180,20 @@ def test_cache_only_assembles_what_is_cached(trained, synthetic_files, tmp_path)
     assert tr["cache_only"] is True
     assert [e["clip"] for e in tr["excluded"]] == ["posture1"]
     assert "not fitted" in tr["excluded"][0]["reason"]
+    # max_fit_error between the two fits' errors leaves the worse one out, with its reason
+    errs = [s["fit"]["mean_joint_error_m"] for s in jm.sequences]
+    assert errs[0] != errs[1]
+    out4 = tmp_path / "model4"
+    argv4 = [a for a in argv]
+    argv4[argv4.index("--out") + 1] = str(out4)
+    assert main(argv4 + ["--cache-only", "--max-fit-error", str(float(np.mean(errs)))]) == 0
+    worse = int(np.argmax(errs))
+    jm4 = JointModel.load(out4)
+    assert [s["clip"] for s in jm4.sequences] == [jm.sequences[1 - worse]["clip"]]
+    tr4 = json.loads((out4 / "jointmodel.json").read_text())["training"]
+    assert [e["clip"] for e in tr4["excluded"]] == [jm.sequences[worse]["clip"]]
+    assert "max_fit_error" in tr4["excluded"][0]["reason"]
+    assert tr4["fit_time_per_sequence_s"]["mean"] > 0.05      # the fits' own time, not the read
     # nothing cached at all: a clear failure, no model written
     empty = tmp_path / "empty"
     empty.mkdir()
