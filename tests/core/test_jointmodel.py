@@ -270,7 +270,13 @@ def test_bundled_models(name):
         a, b = s["frames"]
         assert 0 <= a < b and s["n_frames"] == b - a
     real = {s["clip"] for s in jm.sequences if not s["synthetic"]}
+    # every training clip is in the joint space or listed as left out, with the reason
+    trained = {c["clip"] for c in jm.training["clips"]}
+    left_out = {e["clip"] for e in jm.training["excluded"] + jm.training["skipped_clips"]
+                if e.get("reason")}
+    assert real <= trained and trained <= real | left_out
     if name == "lifting":
-        assert real == {"02_06", "115_02", "115_06", "115_09", "115_10"}
+        assert trained == {"02_06", "115_02", "115_06", "115_09", "115_10"}
+        assert {"115_02", "115_06", "115_09", "115_10"} <= real     # both techniques
     else:
         assert len(real) >= 10
