@@ -704,6 +704,14 @@ def _efforts(jm: JointModel, clips, tests: List[_TestSeq], st: PipelineEvalSetti
             "lifts": lifts, "group_means": ratio}
 
 
+def _machine() -> dict:
+    """The machine a figure was measured on (load average: of the last minute)."""
+    return dict(platform=platform.platform(), processor=platform.processor(),
+                python=platform.python_version(), numpy=np.__version__,
+                cpu_count=os.cpu_count(),
+                load_average=os.getloadavg()[0] if hasattr(os, "getloadavg") else None)
+
+
 def _timing(jm: JointModel, clips, tests: List[_TestSeq], st: PipelineEvalSettings,
             tick) -> dict:
     """Time per stage of the full model on a ``timing_frames`` clip (median of repeats)."""
@@ -1015,11 +1023,7 @@ def run_pipeline_evaluation(jm: JointModel, clips, settings: Optional[PipelineEv
         out["effort"] = _efforts(jm, clips, all_tests, st, tick, folds, should_cancel)
     out["timing"] = _timing(jm, clips, tests, st, tick)
     out["targets"] = targets_block(out)
-    out["machine"] = dict(platform=platform.platform(), processor=platform.processor(),
-                          python=platform.python_version(), numpy=np.__version__,
-                          cpu_count=os.cpu_count(),
-                          load_average=os.getloadavg()[0] if hasattr(os, "getloadavg")
-                          else None)
+    out["machine"] = _machine()
     out["wall_seconds"] = time.perf_counter() - t_start
     out = _jsonable(out)
     out["_examples"] = examples
@@ -1243,9 +1247,7 @@ def main(argv: Optional[Sequence[str]] = None) -> int:
             tests = _test_sequences(jm, clips, st.include_synthetic)
             timing = _timing(jm, clips, tests, st, lambda msg: print(
                 f"[{time.perf_counter() - t0:7.1f} s] {msg}", flush=True))
-            timing["machine"] = dict(platform=platform.platform(), cpu_count=os.cpu_count(),
-                                     load_average=os.getloadavg()[0]
-                                     if hasattr(os, "getloadavg") else None)
+            timing["machine"] = _machine()
             timing["model"] = str(args.model)
             name = args.name or f"pipeline_{args.category}"
             args.out.mkdir(parents=True, exist_ok=True)

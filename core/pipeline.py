@@ -63,7 +63,7 @@ from .nrsfm.solver import Reconstruction, reconstruct
 from .physics.fit import UPPER, Theta
 from .physics.kinematics import contact_positions
 from .physics.model import BodyModel, mean_bone_lengths
-from .physics.simulate import SimulationResult, simulate
+from .physics.simulate import BODY_MIN_STEP, SimulationResult, simulate
 from .result import Result
 from .types import Motion3D, Tracks2D
 
@@ -79,12 +79,10 @@ ModelLike = Union[JointModel, str, "object"]
 WARP_RATIO = 1.25
 #: Stages timed in ``timings`` (seconds).
 STAGES = ("nrsfm", "knn", "body", "simulation", "camera", "analysis")
-#: Smallest integrator step of the inference simulations, s.  Healthy walking and lifting
-#: phases need >= ~1e-5 s (the stiff contact); a candidate whose steps shrink below this is
-#: stiffening towards a singularity (a member of a per-phase batch is then dropped, a single
-#: simulation fails with the frame).  The fits' floor, 1e-9 s, let one such member hold a
-#: 100-frame walk at ~1e-9 s steps for a minute (`docs/evaluation.md`, timing).
-MIN_STEP = 1e-6
+#: Smallest integrator step of the inference simulations, s (the batched simulations' floor,
+#: :data:`core.physics.simulate.BODY_MIN_STEP`): a candidate of a per-phase batch stepping
+#: below it is dropped, a single simulation fails with the frame.
+MIN_STEP = BODY_MIN_STEP
 
 _NINT = sk.N_INTERNAL_DOF
 

@@ -773,11 +773,11 @@ def train_joint_model(clips: Sequence[Union[PathLike, Tuple[str, str, Motion3D, 
         err = fit.diagnostics.get("mean_joint_error_m")
         if settings.max_fit_error is not None and not (
                 err is not None and err <= settings.max_fit_error):
+            why = (f"fit error {err:.3f} m > max_fit_error {settings.max_fit_error:g} m"
+                   if err is not None else "fit reports no mean joint error (max_fit_error)")
             excluded.append({"clip": seq.clip, "frames": [seq.start, seq.stop],
-                             "reason": f"fit error {err:.3f} m > max_fit_error "
-                                       f"{settings.max_fit_error:g} m", "fit": fit.diagnostics})
-            report(hi, f"{seq.label()}: mean joint error {err:.3f} m above max_fit_error; "
-                       "left out")
+                             "reason": why, "fit": fit.diagnostics})
+            report(hi, f"{seq.label()}: {why}; left out")
             continue
         if fit.diagnostics.get("diverged"):
             excluded.append({"clip": seq.clip, "frames": [seq.start, seq.stop],

@@ -84,7 +84,7 @@ from .ik import inverse_kinematics
 from .kinematics import contact_positions, forward_kinematics, point_jacobian
 from .model import BodyModel
 from .phases import CATEGORIES, PhaseTable, check_phase_table, phase_table
-from .simulate import SimulationResult, simulate
+from .simulate import BODY_MIN_STEP, SimulationResult, simulate
 
 NDOF = sk.N_DOF
 NINT = sk.N_INTERNAL_DOF
@@ -672,7 +672,7 @@ class _Problem:
     """Eq. 10 over a clip, evaluated for batches of flat Theta vectors."""
 
     def __init__(self, model, q_t, qd_t, fps, table, weights, floor, rtol, atol,
-                 should_cancel, max_step, min_step=1e-9):
+                 should_cancel, max_step, min_step):
         self.model, self.q_t, self.qd_t, self.fps = model, q_t, qd_t, fps
         self.table, self.w, self.floor = table, weights, floor
         self.rtol, self.atol, self.max_step = rtol, atol, max_step
@@ -951,7 +951,7 @@ def fit_motion(model: BodyModel, target_q: Union[np.ndarray, Motion3D], fps: Opt
                method: str = "gauss-newton", tracking: str = "joints",
                tracking_sigma: float = 0.03, tracking_tau: float = 0.1,
                rtol: float = 1e-4, atol: float = 1e-6, max_step: float = 0.01,
-               min_step: float = 1e-6, fd_step: float = 1e-4,
+               min_step: float = BODY_MIN_STEP, fd_step: float = 1e-4,
                progress: Optional[Callable[[float, str], None]] = None,
                should_cancel: Optional[Callable[[], bool]] = None) -> FitResult:
     """Fit Theta to a target motion by Eq. 10 (see the module docstring for the method).
@@ -1001,10 +1001,9 @@ def fit_motion(model: BodyModel, target_q: Union[np.ndarray, Motion3D], fps: Opt
         Integrator settings of the fitting simulations (the final simulation uses the same).
     min_step : float
         Step floor of the batched fitting simulations (s): a member whose steps fall below it
-        is frozen (:func:`core.physics.fit_sim.simulate_batch`).  Healthy walking and lifting
-        phases step >= ~1e-5 s; at the earlier floor of 1e-9 s one stiffening member of a
-        finite-difference batch held the whole batch at ~1e-9 s steps (the 115_09 lift: 1016 s
-        at 1e-9 s, 277 s at 1e-6 s under a heavier load, the same 3.1 cm tracking error).
+        is frozen (:data:`core.physics.simulate.BODY_MIN_STEP`, 1e-6 s; the earlier 1e-9 s
+        let one stiffening member of a finite-difference batch hold the whole batch at ~1e-9 s
+        steps: the 115_09 lift 1016 s instead of 277 s, at the same 3.1 cm tracking error).
     tracking : {"state", "joints"}
         State distance of Eq. 10's first term: ``"state"`` the identity metric on
         ``[q, qdot]`` (the paper's wording), ``"joints"`` the joint-position metric of

@@ -31,7 +31,7 @@ from .dynamics import Workspace
 from .forces import ContactParams, SpringParams
 from .integrate import IntegrationStats, dopri5
 from .model import BodyModel
-from .simulate import _state_rhs
+from .simulate import BODY_MIN_STEP, _state_rhs
 
 NDOF = BodyModel.n_dof
 
@@ -112,7 +112,7 @@ def simulate_batch(model: BodyModel, y0: np.ndarray, t_eval: np.ndarray,
                    springs: Sequence[SpringParams], contact: Optional[ContactParams], *,
                    phase_times: Sequence[float] = (), t0: Optional[float] = None,
                    rtol: float = 1e-4, atol: float = 1e-6, max_step: float = np.inf,
-                   min_step: float = 1e-9, max_velocity: float = 200.0,
+                   min_step: float = BODY_MIN_STEP, max_velocity: float = 200.0,
                    max_penetration: float = 0.05, max_tilt: float = 1.3,
                    stats: Optional[IntegrationStats] = None,
                    should_cancel: Optional[Callable[[], bool]] = None) -> BatchSimulation:

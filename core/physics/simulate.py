@@ -27,6 +27,14 @@ from .model import BodyModel
 
 NDOF = BodyModel.n_dof
 
+#: Step floor of the batched body simulations (fitting and inference), s.  Healthy walking and
+#: lifting phases step at >= ~1e-5 s (the stiff contact); a batch member that needs less is
+#: stiffening towards a singularity, and since a batch shares one step it would hold every
+#: member at its steps (at a floor of 1e-9 s: the 115_09 lift fit 1016 s instead of 277 s, a
+#: 100-frame walk a minute at ~1e-9 s steps).  Below it the member is frozen
+#: (:func:`core.physics.fit_sim.simulate_batch`) or the simulation fails with the frame.
+BODY_MIN_STEP = 1e-6
+
 
 def _state_rhs(model: BodyModel, springs: SpringParams, contact: Optional[ContactParams],
                ws: Optional[Workspace] = None):
