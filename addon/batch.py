@@ -171,6 +171,9 @@ def build_parser() -> argparse.ArgumentParser:
     ap.add_argument("--fps", type=_bounded(1.0, 1000.0, "Hz"), default=None,
                     help="frame rate for formats without one (OpenPose, COCO, DeepLabCut); "
                          "overrides the file's otherwise")
+    ap.add_argument("--refine", type=int, metavar="N",
+                    help="rounds of rest-angle refinement per phase against the clip's NRSfM "
+                         "(theta-choice phase; 0: off; default: core.pipeline.REFINE)")
     ap.add_argument("--theta-choice", choices=("phase", "best", "first"), default="phase",
                     help="phase (default): per motion phase, the k-NN regression's or a neighbour's springs, "
                          "whichever keeps the motion closest to the clip's NRSfM; best: one whole "
@@ -759,9 +762,10 @@ def run(args: argparse.Namespace) -> dict:
     t = time.perf_counter()
     model = args.model
     jm = pipeline.load_model(model)
+    extra = {} if args.refine is None else {"refine": args.refine}
     result = pipeline.run(tracks, jm, body_height=args.height, body_mass=args.mass,
                           theta_choice=args.theta_choice, progress=progress, timings=timings,
-                          info=info)
+                          info=info, **extra)
     seconds["pipeline"] = time.perf_counter() - t
     for stage in pipeline.STAGES:
         seconds[f"pipeline.{stage}"] = timings.get(stage, float("nan"))

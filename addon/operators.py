@@ -504,7 +504,8 @@ def prepare_run(context, filepath: str = "") -> RunJob:
     name = short_name(src.name if src.is_dir() else src.stem, limit=36)
     options = dict(body_height=float(props.effective("body_height")),
                    body_mass=float(props.effective("body_mass")),
-                   camera_model=props.camera_model, theta_choice=props.theta_choice)
+                   camera_model=props.camera_model, theta_choice=props.theta_choice,
+                   refine=int(props.refine))
     return RunJob(tracks=tracks, model=model, model_label=label, options=options,
                   settings=settings, name=name, key=RUN_KEY_PREFIX + source,
                   given=filepath, notes=notes)

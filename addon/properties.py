@@ -15,7 +15,8 @@ from __future__ import annotations
 from pathlib import Path
 
 import bpy
-from bpy.props import (BoolProperty, EnumProperty, FloatProperty, IntVectorProperty,
+from bpy.props import (BoolProperty, EnumProperty, FloatProperty, IntProperty,
+                       IntVectorProperty,
                        StringProperty)
 
 # the extension's own package name, bl_ext.<repo>.monokinetics (the preferences' bl_idname)
@@ -136,6 +137,13 @@ class MONOKINETICS_PG_scene(bpy.types.PropertyGroup):
         name="Physical Parameters",
         description="Which physical parameters (springs, contact) the simulation uses",
         items=THETA_ITEMS, default='phase',
+    )
+    refine: IntProperty(
+        name="Refine Rest Angles",
+        description=("Rounds of rest-angle refinement per motion phase against the clip's own "
+                     "NRSfM reconstruction (Physical Parameters 'per phase' only; 0: off). "
+                     "About doubles the simulation time"),
+        default=1, min=0, max=5,
     )
     run_info: StringProperty(
         name="Run Info", description="What the last Run did (model, neighbours, time)",

@@ -110,6 +110,9 @@ class MONOKINETICS_PT_run(bpy.types.Panel):
                      alert=True)
         box.prop(props, "camera_model")
         box.prop(props, "theta_choice")
+        row = box.row()
+        row.enabled = props.theta_choice == 'phase'
+        row.prop(props, "refine")
         box.operator("monokinetics.reset_settings", icon='LOOP_BACK')
 
         ops = _operators()

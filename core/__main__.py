@@ -91,9 +91,10 @@ def _run(args: argparse.Namespace) -> int:
             print(f"[{time.perf_counter() - t0:6.1f} s] {100 * frac:5.1f} %  {msg}",
                   flush=True)
 
+    extra = {} if args.refine is None else {"refine": args.refine}
     result = run(tracks, args.model, progress=progress, body_height=args.height,
                  body_mass=args.mass, n_neighbors=args.neighbors, camera_model=args.camera,
-                 theta_choice=args.theta_choice, timings=timings, info=info)
+                 theta_choice=args.theta_choice, timings=timings, info=info, **extra)
     out = Path(args.out)
     stem = args.stem or Path(args.tracks).stem
     paths = {k: str(v) for k, v in export_all(result, out, stem=stem).items()}
@@ -253,6 +254,9 @@ def main(argv: Optional[Sequence[str]] = None) -> int:
     rn.add_argument("--camera", default="auto",
                     choices=("auto", "weak_perspective", "perspective"))
     rn.add_argument("--neighbors", type=int, help="k of the k-NN (default: the model's)")
+    rn.add_argument("--refine", type=int, metavar="N",
+                    help="rounds of rest-angle refinement per phase against the clip's NRSfM "
+                         "(theta-choice phase; 0: off; default: core.pipeline.REFINE)")
     rn.add_argument("--theta-choice", choices=("phase", "best", "first"), default="phase",
                     help="phase (default): per motion phase, the k-NN regression's or a neighbour's springs, "
                          "whichever keeps the motion closest to the clip's NRSfM; best: one whole "

@@ -103,6 +103,7 @@ from .metrics import _kabsch, mpjpe, rigid_align, sequence_errors
 from .nrsfm.solver import reconstruct
 from .nrsfm.synthetic import CameraPath as SynthCameraPath
 from .nrsfm.synthetic import project, random_camera_path
+from .pipeline import REFINE
 from .physics.model import BodyModel, mean_bone_lengths
 from .types import Motion3D
 
@@ -156,6 +157,7 @@ class PipelineEvalSettings:
     theta_choice : the pipeline's ``theta_choice`` (``"phase"``: per phase the candidate
         springs closest to the clip's NRSfM; ``"best"``: one whole Theta chosen so;
         ``"first"``: the paper's k-NN regression).
+    refine : the pipeline's ``refine`` (rounds of rest-angle refinement per phase; 0: off).
     run_timeout_s : CPU seconds after which one pipeline run is stopped and counted as failed
         (``timeout``): a stiff regressed Theta can make the simulation crawl for minutes before
         it fails (None: no limit).
@@ -179,6 +181,7 @@ class PipelineEvalSettings:
     timing_frames: int = 100
     timing_repeats: int = 3
     theta_choice: str = "phase"
+    refine: int = REFINE
     run_timeout_s: Optional[float] = 60.0
 
     @classmethod
@@ -366,7 +369,7 @@ def _run_one(tracks, truth_world: np.ndarray, truth_cam: np.ndarray, jm: JointMo
         rec = reconstruct(tracks, jm.motion_model, **opts)
         res = run(tracks, jm, body_height=body_height, body_mass=body_mass,
                   camera_model=st.camera_model, nrsfm_options=st.nrsfm_options, info=info,
-                  theta_choice=st.theta_choice,
+                  theta_choice=st.theta_choice, refine=st.refine,
                   timings=tim, should_cancel=over_budget)
     except CancelledError:
         if not timed_out[0]:
@@ -747,7 +750,7 @@ def _timing(jm: JointModel, clips, tests: List[_TestSeq], st: PipelineEvalSettin
             run(tracks, jm, body_height=_height_of(pos), body_mass=float(st.body_mass or
                                                                          jm.body_mass),
                 camera_model=st.camera_model, nrsfm_options=st.nrsfm_options, timings=tim,
-                theta_choice=st.theta_choice,
+                theta_choice=st.theta_choice, refine=st.refine,
                 info=info, should_cancel=over)
         except (MonoKineticsError, CancelledError) as exc:
             rows.append({"failed": f"{type(exc).__name__}: {exc}"})
@@ -1215,6 +1218,9 @@ def main(argv: Optional[Sequence[str]] = None) -> int:
                     help="phase (default): per motion phase, the k-NN regression's or a neighbour's springs, "
                          "whichever keeps the motion closest to the clip's NRSfM; best: one whole "
                          "Theta chosen that way; first: the paper's regression only")
+    ap.add_argument("--refine", type=int, default=PipelineEvalSettings.refine, metavar="N",
+                    help="rounds of rest-angle refinement per phase (0: off; default "
+                         "%(default)s)")
     ap.add_argument("--timing-only", action="store_true",
                     help="only the time per stage of a 100-frame clip (the full model, 3 "
                          "repeats): writes <name>_timing.json")
@@ -1230,7 +1236,7 @@ def main(argv: Optional[Sequence[str]] = None) -> int:
         files = sorted(p for p in args.data.iterdir() if p.suffix.lower() in MOTION_SUFFIXES)
         clips = load_clips(files)
         kw = dict(seeds=tuple(int(s) for s in args.seeds.split(",") if s.strip()),
-                  theta_choice=args.theta_choice,
+                  theta_choice=args.theta_choice, refine=args.refine,
                   body_height=args.body_height, include_synthetic=args.include_synthetic)
         if args.quick:
             st = PipelineEvalSettings.quick(**kw)

@@ -77,6 +77,8 @@ ModelLike = Union[JointModel, str, "object"]
 #: Clips lasting more than this factor longer or shorter than the training sequences they
 #: resemble are simulated over the training duration and time-warped (``timing="auto"``).
 WARP_RATIO = 1.25
+#: Default rounds of rest-angle refinement per phase (``run_steps(refine=...)``; 0: off).
+REFINE = 1
 #: Stages timed in ``timings`` (seconds).
 STAGES = ("nrsfm", "knn", "body", "simulation", "camera", "analysis")
 #: Smallest integrator step of the inference simulations, s (the batched simulations' floor,
@@ -131,7 +133,7 @@ def adapt_theta(theta_vector: np.ndarray, body: BodyModel, jm: JointModel, *,
 def _greedy_phase_simulation(body: BodyModel, thetas: List[Theta], edges: np.ndarray,
                              fps: float, rough_c: np.ndarray, clip_frames: int, *, rtol: float,
                              atol: float, max_step: float, min_step: float = MIN_STEP,
-                             should_cancel: Cancel = None
+                             refine: int = 0, should_cancel: Cancel = None
                              ) -> Generator[int, None,
                                             Tuple[SimulationResult, List[int], List[float]]]:
     """Phase by phase, the spring set (of ``thetas``) that keeps the motion closest to the
@@ -143,7 +145,13 @@ def _greedy_phase_simulation(body: BodyModel, thetas: List[Theta], edges: np.nda
     shared integrator steps, :func:`core.physics.fit_sim.simulate_batch`; diverging members are
     frozen and dropped) and keeps the closest.  Closeness: MPJPE of the centred joints over all
     frames so far after one rigid alignment (:func:`core.metrics.sequence_errors`), the
-    simulation's frames mapped linearly onto the clip's ``clip_frames`` frames.  Returns the
+    simulation's frames mapped linearly onto the clip's ``clip_frames`` frames.
+
+    ``refine`` > 0: after the choice, up to ``refine`` rounds move the kept spring set's rest
+    angles by the phase's mean offset between the rough reconstruction's joint angles (inverse
+    kinematics on ``body``) and the simulated ones, times 0.5, 1 and 1.5 (one batch from the
+    same start state); the closest of these is kept when it is closer than the set before.
+    Stiffness, damping and contact stay the candidate's.  Returns the
     simulation, the chosen candidate per phase and the score after each phase (a generator:
     yields the index of every phase done, returns that triple).
     """
@@ -159,6 +167,11 @@ def _greedy_phase_simulation(body: BodyModel, thetas: List[Theta], edges: np.nda
                         for j in range(flat.shape[1])], axis=1).reshape(F, *rough_c.shape[1:])
 
     sets = [th.springs() for th in thetas]
+    q_tgt = None
+    if refine > 0:
+        # the rough reconstruction's joint angles (only the internal ones are used)
+        from .physics.ik import inverse_kinematics
+        q_tgt = inverse_kinematics(body, ref_all, sk.JOINTS, missing="skip").q
     q = np.empty((F, sk.N_DOF))
     qd = np.empty((F, sk.N_DOF))
     chosen, scores, springs_used = [], [], []
@@ -201,14 +214,45 @@ def _greedy_phase_simulation(body: BodyModel, thetas: List[Theta], edges: np.nda
             done = np.concatenate(kept + [pos[:, c]])            # frames 0 .. end of phase p
             err[c] = sequence_errors(done - done.mean(axis=1, keepdims=True), ref)["mpjpe"]
         c = int(np.argmin(err))
-        chosen.append(c)
-        scores.append(float(err[c]))
-        springs_used.append(sets[c][p])
         if p == 0:
             contact = cts[c]
-        q[a:b], qd[a:b] = bs.q[:n, c], bs.qd[:n, c]
-        y = np.concatenate([bs.q[-1, c], bs.qd[-1, c]])
-        kept.append(pos[:n, c])
+        best = (float(err[c]), sets[c][p], bs.q[:, c], bs.qd[:, c], pos[:, c])
+        for _ in range(refine):
+            # Eq. 10 on this phase's rest angles alone, by a fixed-point step: a spring holds
+            # its joint near q_rest + (other torques) / kappa, so shifting q_rest by the mean
+            # angle offset shifts the mean angle by about as much
+            sp0 = best[1]
+            delta = np.mean(q_tgt[frames, 6:] - best[2][:, 6:], axis=0)
+            alphas = np.array([0.5, 1.0, 1.5])
+            spr = SpringParams(kappa=np.repeat(sp0.kappa[None], alphas.size, 0),
+                               q_rest=sp0.q_rest[None] + alphas[:, None] * delta[None],
+                               damping=np.repeat(sp0.damping[None], alphas.size, 0))
+            try:
+                br = simulate_batch(body, np.repeat(y0[c][None], alphas.size, 0),
+                                    t_all[frames], [spr], contact, rtol=rtol, atol=atol,
+                                    max_step=max_step, min_step=min_step,
+                                    should_cancel=should_cancel)
+            except SolverError:
+                break
+            pr = SimulationResult(t=t_all[frames], q=br.q, qd=br.qd, model=body, springs=[spr],
+                                  phase_times=np.zeros(0), contact=contact,
+                                  batched=True).joint_positions()
+            before = best[0]
+            for m in np.flatnonzero(br.alive):
+                done = np.concatenate(kept + [pr[:, m]])
+                e = sequence_errors(done - done.mean(axis=1, keepdims=True), ref)["mpjpe"]
+                if e < best[0]:
+                    best = (float(e), SpringParams(kappa=sp0.kappa, q_rest=spr.q_rest[m],
+                                                   damping=sp0.damping),
+                            br.q[:, m], br.qd[:, m], pr[:, m])
+            if best[0] >= before:
+                break
+        chosen.append(c)
+        scores.append(best[0])
+        springs_used.append(best[1])
+        q[a:b], qd[a:b] = best[2][:n], best[3][:n]
+        y = np.concatenate([best[2][-1], best[3][-1]])
+        kept.append(best[4][:n])
         yield p
     bad = ~(np.isfinite(q).all(axis=1) & np.isfinite(qd).all(axis=1))
     if bad.any():
@@ -341,7 +385,7 @@ def run_steps(tracks: Tracks2D, model: ModelLike, *, body_height: Optional[float
               n_neighbors: Optional[int] = None, warn_distance: Optional[float] = None,
               camera_model: str = "auto", camera_smooth: float = 0.1,
               timing: str = "auto", nrsfm_options: Optional[dict] = None,
-              theta_choice: str = "phase",
+              theta_choice: str = "phase", refine: int = REFINE,
               timings: Optional[Dict[str, float]] = None, info: Optional[dict] = None,
               should_cancel: Cancel = None
               ) -> Generator[Union[Tuple[float, str], Result], None, Result]:
@@ -384,6 +428,11 @@ def run_steps(tracks: Tracks2D, model: ModelLike, *, body_height: Optional[float
         simulates every candidate's spring set from the state the chosen ones reached, in one
         batch, and keeps the closest (:func:`_greedy_phase_simulation`), on the regression's
         phase timing; falls back to ``"best"`` if it cannot run.
+    refine : int
+        ``theta_choice="phase"`` only: rounds of rest-angle refinement per phase (see
+        :func:`_greedy_phase_simulation`; beyond the paper).  With ``refine`` > 0 the per-phase
+        choice runs twice, without and with the refinement, and the run closer to the NRSfM
+        reconstruction over the whole clip is kept (``info["refined"]``); 0: once, without.
     timings : dict, optional
         Filled with the wall time (``timings[stage]``) and this process's CPU time
         (``timings[stage + "_cpu"]``) of every stage (:data:`STAGES`) and ``"total"``, s.
@@ -538,24 +587,47 @@ def run_steps(tracks: Tracks2D, model: ModelLike, *, body_height: Optional[float
                 continue
         yield step(0.55), (f"simulation: phase by phase the closest of {len(thetas)} "
                            "candidates' springs")
+        if info is not None:
+            info["refined"] = False
         try:
             if not thetas:
                 raise SolverError("no valid Theta candidate", frame=0)
-            gen = _greedy_phase_simulation(
-                body, thetas, edges, tracks.fps, rough_c, F, rtol=jm.simulation["rtol"],
-                atol=jm.simulation["atol"], max_step=jm.simulation["max_step"],
-                should_cancel=should_cancel)
-            while True:
+            passes = [0] + ([int(refine)] if refine > 0 else [])
+            outcomes = []
+            for k, rounds in enumerate(passes):
+                # pass 0: the candidates' own springs; pass 1: with refined rest angles.  The
+                # whole-clip score decides (a refinement that helps one phase can spoil the
+                # phases after it)
+                gen = _greedy_phase_simulation(
+                    body, thetas, edges, tracks.fps, rough_c, F, rtol=jm.simulation["rtol"],
+                    atol=jm.simulation["atol"], max_step=jm.simulation["max_step"],
+                    refine=rounds, should_cancel=should_cancel)
+                name = "refined rest angles" if rounds else "closest springs per phase"
                 try:
-                    p = next(gen)
-                except StopIteration as stop:
-                    sim, chosen, ph_scores = stop.value
-                    break
-                yield (step(0.55 + 0.30 * (p + 1) / P),
-                       f"simulation (closest springs per phase): phase {p + 1}/{P} done")
+                    while True:
+                        try:
+                            p = next(gen)
+                        except StopIteration as stop:
+                            outcomes.append((stop.value[2][-1], rounds) + stop.value)
+                            break
+                        yield (step(0.55 + 0.30 * (k + (p + 1) / P) / len(passes)),
+                               f"simulation ({name}): phase {p + 1}/{P} done")
+                except SolverError as exc:
+                    if not rounds:
+                        raise       # the per-phase choice cannot run: "best" (below)
+                    failures.append(SolverError(
+                        f"per-phase choice with refined rest angles: {exc.message}; kept the "
+                        "unrefined one", frame=exc.frame))
+            _, rounds_used, sim, chosen, ph_scores = min(outcomes, key=lambda o: o[0])
+            if info is not None:
+                info["refined"] = bool(rounds_used)
+                info["pass_nrsfm_mpjpe"] = {("refined" if o[1] else "candidates"): o[0]
+                                            for o in outcomes}
             if F_sim != F:
                 sim = warp_simulation(sim, F, tracks.fps)
             what = "per phase: " + ", ".join(labels[c] for c in chosen)
+            if rounds_used:
+                what += " (rest angles refined)"
             if mode != "real":
                 what += f" (time-warped from {F_sim} frames)"
             used = (what, fractions_to_edges(fr0, F), mode)

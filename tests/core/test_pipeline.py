@@ -268,6 +268,62 @@ def test_greedy_phase_simulation_picks_the_closest_springs_and_is_continuous(syn
     assert chosen0 == [0, 0]
 
 
+def test_rest_angle_refinement_undoes_a_shifted_rest_angle(synthetic):
+    """refine > 0: with the target being sequence 1's own motion and its Theta given with every
+    knee and hip rest angle shifted by 0.15 rad, the per-phase refinement moves the rest angles
+    back (most of the shift) and brings the motion much closer; stiffness and damping stay the
+    candidate's; without refinement the shifted springs are used as they are."""
+    from core.physics import BodyModel, simulate
+    from core.pipeline import _greedy_phase_simulation
+    jm, motions, thetas = synthetic
+    body = BodyModel.from_motion(motions[1], 75.0)
+    edges = np.array([0, S.N_FRAMES // 2, S.N_FRAMES])
+    th = thetas[1]
+    truth = simulate(body, th.q0, th.qd0, np.arange(S.N_FRAMES) / S.FPS, th.springs(),
+                     th.contact(0.0), phase_times=[edges[1] / S.FPS]).joint_positions()
+    truth = truth - truth.mean(axis=1, keepdims=True)
+    dofs = [sk.DOF_NAMES.index(n) - 6 for n in ("l_shank.flexion", "r_shank.flexion",
+                                                "l_thigh.flexion", "r_thigh.flexion")]
+    shift = np.zeros_like(th.q_rest)
+    shift[:, dofs] = 0.15
+    shifted = replace(th, q_rest=th.q_rest + shift)
+
+    def greedy(refine):
+        gen = _greedy_phase_simulation(body, [shifted], edges, S.FPS, truth, S.N_FRAMES,
+                                       rtol=1e-6, atol=1e-8, max_step=0.01, refine=refine)
+        while True:
+            try:
+                next(gen)
+            except StopIteration as stop:
+                return stop.value
+
+    sim0, _, s0 = greedy(0)
+    sim3, _, s3 = greedy(3)
+    np.testing.assert_array_equal(sim0.springs[0].q_rest, shifted.q_rest[0])
+    assert s3[-1] < 0.5 * s0[-1], (s0, s3)
+    for p, sp in enumerate(sim3.springs):
+        np.testing.assert_array_equal(sp.kappa, shifted.kappa[p])
+        np.testing.assert_array_equal(sp.damping, shifted.damping[p])
+        left = np.abs(sp.q_rest[dofs] - th.q_rest[p, dofs])
+        assert left.mean() < 0.5 * 0.15, (p, left)
+
+
+def test_refined_and_unrefined_runs_the_closer_is_kept(synthetic, own_runs):
+    jm, motions, _ = synthetic
+    tracks = own_runs[2][0]
+    info = {}
+    run(tracks, jm, camera_model="weak_perspective", info=info, theta_choice="phase", refine=1)
+    scores = info["pass_nrsfm_mpjpe"]
+    assert set(scores) == {"candidates", "refined"}
+    assert info["refined"] == (scores["refined"] < scores["candidates"])
+    assert info["phase_nrsfm_mpjpe"][-1] == min(scores.values())
+    assert ("rest angles refined" in info["theta_source"]) == info["refined"]
+    info0 = {}
+    run(tracks, jm, camera_model="weak_perspective", info=info0, theta_choice="phase", refine=0)
+    assert set(info0["pass_nrsfm_mpjpe"]) == {"candidates"} and not info0["refined"]
+    assert info0["pass_nrsfm_mpjpe"]["candidates"] == pytest.approx(scores["candidates"])
+
+
 def test_phase_choice_in_the_pipeline(synthetic, own_runs):
     jm, motions, _ = synthetic
     tracks, first, _, _, _ = own_runs[1]
