@@ -18,6 +18,11 @@
    also stated as ratios to these references.
 3. Accuracy against a 1e-9 reference for rtol 1e-3 / 1e-4 / 1e-5 (the step-size trade-off).
 4. A batch of 64 perturbed walking simulations (a finite-difference Jacobian's worth).
+5. Why the steps are small: the largest eigenvalues of the right-hand side's Jacobian (finite
+   differences, 58 x 58) at states of the walk of section 2 in contact, with its contact
+   parameters and with the bundled walking model's fitted ones, against the DP5 stability
+   bound (an explicit 5th-order Runge-Kutta is stable on the negative real axis only for
+   ``h |lambda| <= 3.3``) and the mean accepted step of section 2.
 
 Timings are the minimum over repeats (the machine is shared: the load average before and after
 is printed, and thread CPU time next to wall time for the simulations).
@@ -266,7 +271,47 @@ def main(argv=None) -> None:
     wall, cpu, res = timed(lambda: simulate(model, Q0, QD0, t5, sets[0], ct), 1)
     print(f"   simulate, B = {B}: {wall:.2f} s wall ({wall / B * 1e3:.1f} ms per member), "
           f"{cpu:.2f} s CPU, {res.stats.n_steps} shared steps, {res.stats.n_rhs} RHS")
+    stiffness_report(model, q0, qd0, sets, ct, t, results[1e-4][1])
     print(f"\nload average at the end {os.getloadavg()[0]:.2f} (start {load0:.2f})")
+
+
+def rhs_eigenvalues(model, springs, contact, y, eps=1e-6):
+    """Eigenvalues of d(y')/dy (58 x 58, central differences) at one state, largest first."""
+    rhs = _state_rhs(model, springs, contact)
+    n = y.size
+    Y = np.concatenate([y + eps * np.eye(n), y - eps * np.eye(n)])
+    F = np.asarray(rhs(0.0, Y))
+    jac = (F[:n] - F[n:]).T / (2 * eps)
+    w = np.linalg.eigvals(jac)
+    return w[np.argsort(-np.abs(w))]
+
+
+def stiffness_report(model, q0, qd0, sets, ct, t, res) -> None:
+    print("\n5. stiffness: largest |eigenvalue| of the RHS Jacobian at states in contact, 1/s")
+    frames = [i for i in (10, 30, 50, 70, 90) if i < len(res.q)]
+    h_mean = (t[-1] - t[0]) / max(res.stats.n_steps, 1)
+    params = [("section 2 contact", ct)]
+    fitted = Path(__file__).resolve().parents[1] / "sample_data/models/walking/jointmodel.json"
+    if fitted.is_file():
+        from core.jointmodel import JointModel
+        jm = JointModel.load(fitted.parent, category="walking")
+        th = np.asarray(jm.theta)                       # ... kappa_v, d_v, d_h last
+        kv, dv, dh = (float(np.median(th[:, i])) for i in (-3, -2, -1))
+        params.append((f"walking model median (kappa_v {kv:.3g}, d_v {dv:.3g}, d_h {dh:.3g})",
+                       ContactParams(kappa_v=kv, d_v=dv, d_h=dh)))
+    bounds = []
+    for name, c in params + [("no contact", None)]:
+        lam = []
+        for f in frames:
+            y = np.concatenate([res.q[f], res.qd[f]])
+            ph = 0 if t[f] < 0.5 else 1
+            lam.append(np.abs(rhs_eigenvalues(model, sets[ph], c, y)[0]))
+        lam = np.max(lam)
+        bounds.append(3.3 / lam)
+        print(f"   {name:58s} {lam:8.0f}  -> DP5 stable step <= {3.3 / lam * 1e3:.2f} ms")
+    print(f"   mean accepted step of section 2 (rtol 1e-4): {h_mean * 1e3:.2f} ms = "
+          f"{h_mean / bounds[0]:.2f} x its stability bound with contact, "
+          f"{h_mean / bounds[-1]:.2f} x without")
 
 
 if __name__ == "__main__":
