@@ -160,7 +160,8 @@ class PipelineEvalSettings:
     refine : the pipeline's ``refine`` (rounds of rest-angle refinement per phase; 0: off).
     run_timeout_s : CPU seconds after which one pipeline run is stopped and counted as failed
         (``timeout``): a stiff regressed Theta can make the simulation crawl for minutes before
-        it fails (None: no limit).
+        it fails (None: no limit).  120 s: a 100-frame walk takes about 40 s with the refined
+        second pass of ``refine`` (20 s without).
     """
 
     seeds: Tuple[int, ...] = (0,)
@@ -182,7 +183,7 @@ class PipelineEvalSettings:
     timing_repeats: int = 3
     theta_choice: str = "phase"
     refine: int = REFINE
-    run_timeout_s: Optional[float] = 60.0
+    run_timeout_s: Optional[float] = 120.0
 
     @classmethod
     def quick(cls, **changes) -> "PipelineEvalSettings":
@@ -1221,6 +1222,9 @@ def main(argv: Optional[Sequence[str]] = None) -> int:
     ap.add_argument("--refine", type=int, default=PipelineEvalSettings.refine, metavar="N",
                     help="rounds of rest-angle refinement per phase (0: off; default "
                          "%(default)s)")
+    ap.add_argument("--run-timeout", type=float, default=PipelineEvalSettings.run_timeout_s,
+                    metavar="S", help="CPU seconds after which one run counts as failed "
+                                      "(default %(default)s; 0: no limit)")
     ap.add_argument("--timing-only", action="store_true",
                     help="only the time per stage of a 100-frame clip (the full model, 3 "
                          "repeats): writes <name>_timing.json")
@@ -1247,6 +1251,7 @@ def main(argv: Optional[Sequence[str]] = None) -> int:
                                       effort_mocap_fit=not args.no_mocap_fit, **kw)
         if args.max_sequences is not None:
             st.max_sequences = args.max_sequences
+        st.run_timeout_s = args.run_timeout or None
         t0 = time.perf_counter()
         last = [-1.0]
         if args.timing_only:
