@@ -3,7 +3,8 @@
     .venv/bin/python tools/pipeline_eval_table.py [--eval eval]
 
 One column per evaluation file found: the default rule (``pipeline_<cat>.json``, the pipeline's
-``theta_choice="phase"``) and any kept runs of the other rules (``_best``, ``_first``).
+``theta_choice="phase"``, ``refine=1``) and any kept runs of the other settings (``_refine0``:
+the per-phase choice without rest-angle refinement; ``_best``, ``_first``).
 """
 from __future__ import annotations
 
@@ -77,7 +78,8 @@ def main(argv=None) -> int:
     args = ap.parse_args(argv)
     for cat in ("walking", "lifting"):
         runs = [(lab, args.eval / f"pipeline_{cat}{suf}.json") for lab, suf in
-                (("phase (default)", ""), ("best", "_best"), ("first (paper)", "_first"))]
+                (("phase (default)", ""), ("phase, refine 0", "_refine0"), ("best", "_best"),
+                 ("first (paper)", "_first"))]
         runs = [(lab, json.loads(p.read_text())) for lab, p in runs if p.exists()]
         if not runs:
             continue
