@@ -173,7 +173,8 @@ def build_parser() -> argparse.ArgumentParser:
                          "overrides the file's otherwise")
     ap.add_argument("--refine", type=int, metavar="N",
                     help="rounds of rest-angle refinement per phase against the clip's NRSfM "
-                         "(theta-choice phase; 0: off; default: core.pipeline.REFINE)")
+                         "(theta-choice phase; 0: off, better for noisy tracks; default: "
+                         "core.pipeline.REFINE)")
     ap.add_argument("--theta-choice", choices=("phase", "best", "first"), default="phase",
                     help="phase (default): per motion phase, the k-NN regression's or a neighbour's springs, "
                          "whichever keeps the motion closest to the clip's NRSfM; best: one whole "

@@ -142,6 +142,7 @@ class MONOKINETICS_PG_scene(bpy.types.PropertyGroup):
         name="Refine Rest Angles",
         description=("Rounds of rest-angle refinement per motion phase against the clip's own "
                      "NRSfM reconstruction (Physical Parameters 'per phase' only; 0: off). "
+                     "It follows the reconstruction more closely, so use 0 for noisy tracks. "
                      "About doubles the simulation time"),
         default=1, min=0, max=5,
     )

@@ -256,7 +256,8 @@ def main(argv: Optional[Sequence[str]] = None) -> int:
     rn.add_argument("--neighbors", type=int, help="k of the k-NN (default: the model's)")
     rn.add_argument("--refine", type=int, metavar="N",
                     help="rounds of rest-angle refinement per phase against the clip's NRSfM "
-                         "(theta-choice phase; 0: off; default: core.pipeline.REFINE)")
+                         "(theta-choice phase; 0: off, better for noisy tracks; default: "
+                         "core.pipeline.REFINE)")
     rn.add_argument("--theta-choice", choices=("phase", "best", "first"), default="phase",
                     help="phase (default): per motion phase, the k-NN regression's or a neighbour's springs, "
                          "whichever keeps the motion closest to the clip's NRSfM; best: one whole "

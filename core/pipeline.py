@@ -41,6 +41,11 @@ How Theta meets a new subject (documented choices the paper leaves open)
   shorter than the regressed training duration (a clip of several cycles, a much slower
   motion): then the simulation runs over the training duration, where its Theta is known to
   hold, and its states are resampled onto the clip (``timing="warp"``, with a warning).
+* **Per-phase choice and rest-angle refinement** (beyond the paper; ``theta_choice="phase"``,
+  ``refine``): phase by phase the candidate spring set (regression or a neighbour's) closest to
+  the clip's NRSfM is kept, and its rest angles are moved towards the NRSfM's joint angles
+  (:func:`_greedy_phase_simulation`); the run with and the run without that refinement are
+  compared over the whole clip and the closer is kept.
 * **Divergence**: when the simulation of the regressed Theta diverges, each neighbour's own
   Theta is tried in order of distance (a warning says so); when all diverge a
   :class:`~core.errors.SolverError` names the frame where the first attempt failed.
@@ -433,6 +438,8 @@ def run_steps(tracks: Tracks2D, model: ModelLike, *, body_height: Optional[float
         :func:`_greedy_phase_simulation`; beyond the paper).  With ``refine`` > 0 the per-phase
         choice runs twice, without and with the refinement, and the run closer to the NRSfM
         reconstruction over the whole clip is kept (``info["refined"]``); 0: once, without.
+        The refinement follows the NRSfM more closely, noise included: with noisy tracks 0
+        is better (docs/evaluation.md).
     timings : dict, optional
         Filled with the wall time (``timings[stage]``) and this process's CPU time
         (``timings[stage + "_cpu"]``) of every stage (:data:`STAGES`) and ``"total"``, s.
