@@ -144,7 +144,7 @@ class MONOKINETICS_PG_scene(bpy.types.PropertyGroup):
                      "NRSfM reconstruction (Physical Parameters 'per phase' only; 0: off). "
                      "It follows the reconstruction more closely, so use 0 for noisy tracks. "
                      "About doubles the simulation time"),
-        default=1, min=0, max=5,
+        default=1, min=0, max=5,   # core.pipeline.REFINE (not imported at enable time)
     )
     run_info: StringProperty(
         name="Run Info", description="What the last Run did (model, neighbours, time)",

@@ -63,7 +63,7 @@ from .camera import recover_camera_path
 from .errors import (CancelledError, InvalidValueError, ModelFileError, MonoKineticsError,
                      ShapeError, SolverError)
 from .jointmodel import JointModel, fractions_to_edges, stature, theta_layout
-from .metrics import sequence_errors
+from .metrics import mpjpe, rigid_align, sequence_errors
 from .nrsfm.solver import Reconstruction, reconstruct
 from .physics.fit import UPPER, Theta
 from .physics.kinematics import contact_positions
@@ -84,6 +84,8 @@ ModelLike = Union[JointModel, str, "object"]
 WARP_RATIO = 1.25
 #: Default rounds of rest-angle refinement per phase (``run_steps(refine=...)``; 0: off).
 REFINE = 1
+#: Line search of one refinement round: fractions of the mean joint-angle offset tried.
+REFINE_STEPS = np.array([0.5, 1.0, 1.5])
 #: Stages timed in ``timings`` (seconds).
 STAGES = ("nrsfm", "knn", "body", "simulation", "camera", "analysis")
 #: Smallest integrator step of the inference simulations, s (the batched simulations' floor,
@@ -138,7 +140,8 @@ def adapt_theta(theta_vector: np.ndarray, body: BodyModel, jm: JointModel, *,
 def _greedy_phase_simulation(body: BodyModel, thetas: List[Theta], edges: np.ndarray,
                              fps: float, rough_c: np.ndarray, clip_frames: int, *, rtol: float,
                              atol: float, max_step: float, min_step: float = MIN_STEP,
-                             refine: int = 0, should_cancel: Cancel = None
+                             refine: int = 0, memo: Optional[dict] = None,
+                             should_cancel: Cancel = None
                              ) -> Generator[int, None,
                                             Tuple[SimulationResult, List[int], List[float]]]:
     """Phase by phase, the spring set (of ``thetas``) that keeps the motion closest to the
@@ -156,7 +159,9 @@ def _greedy_phase_simulation(body: BodyModel, thetas: List[Theta], edges: np.nda
     angles by the phase's mean offset between the rough reconstruction's joint angles (inverse
     kinematics on ``body``) and the simulated ones, times 0.5, 1 and 1.5 (one batch from the
     same start state); the closest of these is kept when it is closer than the set before.
-    Stiffness, damping and contact stay the candidate's.  Returns the
+    Stiffness, damping and contact stay the candidate's.  ``memo`` (a dict shared by calls on
+    the same candidates) keeps phase 0's candidate batch, which does not depend on ``refine``.
+    Returns the
     simulation, the chosen candidate per phase and the score after each phase (a generator:
     yields the index of every phase done, returns that triple).
     """
@@ -202,9 +207,13 @@ def _greedy_phase_simulation(body: BodyModel, thetas: List[Theta], edges: np.nda
                           q_rest=np.stack([s[p].q_rest for s in sets]),
                           damping=np.stack([s[p].damping for s in sets]))
         try:
-            bs = simulate_batch(body, y0, t_all[frames], [sp], ct, rtol=rtol, atol=atol,
-                                max_step=max_step, min_step=min_step,
-                                should_cancel=should_cancel)
+            bs = memo.get("phase0") if (memo is not None and p == 0) else None
+            if bs is None:
+                bs = simulate_batch(body, y0, t_all[frames], [sp], ct, rtol=rtol, atol=atol,
+                                    max_step=max_step, min_step=min_step,
+                                    should_cancel=should_cancel)
+                if memo is not None and p == 0:
+                    memo["phase0"] = bs
         except SolverError as exc:
             raise SolverError(f"phase {p}: {exc.message}", frame=a) from None
         if not bs.alive.any():
@@ -213,11 +222,18 @@ def _greedy_phase_simulation(body: BodyModel, thetas: List[Theta], edges: np.nda
                                 phase_times=np.zeros(0), contact=ct, batched=True)
         pos = part.joint_positions()                              # (n, C, 21, 3)
         n = b - a
-        err = np.full(C, np.inf)
         ref = ref_all[:a + len(frames)]
+        before_p = np.concatenate(kept) if kept else np.zeros((0,) + ref.shape[1:])
+
+        def score(phase_pos: np.ndarray) -> float:
+            # MPJPE (one rigid alignment) of frames 0 .. end of phase p, centred per frame
+            done = np.concatenate([before_p, phase_pos])
+            done = done - done.mean(axis=1, keepdims=True)
+            return mpjpe(rigid_align(done, ref), ref)
+
+        err = np.full(C, np.inf)
         for c in np.flatnonzero(bs.alive):
-            done = np.concatenate(kept + [pos[:, c]])            # frames 0 .. end of phase p
-            err[c] = sequence_errors(done - done.mean(axis=1, keepdims=True), ref)["mpjpe"]
+            err[c] = score(pos[:, c])
         c = int(np.argmin(err))
         if p == 0:
             contact = cts[c]
@@ -228,12 +244,12 @@ def _greedy_phase_simulation(body: BodyModel, thetas: List[Theta], edges: np.nda
             # angle offset shifts the mean angle by about as much
             sp0 = best[1]
             delta = np.mean(q_tgt[frames, 6:] - best[2][:, 6:], axis=0)
-            alphas = np.array([0.5, 1.0, 1.5])
-            spr = SpringParams(kappa=np.repeat(sp0.kappa[None], alphas.size, 0),
-                               q_rest=sp0.q_rest[None] + alphas[:, None] * delta[None],
-                               damping=np.repeat(sp0.damping[None], alphas.size, 0))
+            A = REFINE_STEPS.size
+            spr = SpringParams(kappa=np.repeat(sp0.kappa[None], A, 0),
+                               q_rest=sp0.q_rest[None] + REFINE_STEPS[:, None] * delta[None],
+                               damping=np.repeat(sp0.damping[None], A, 0))
             try:
-                br = simulate_batch(body, np.repeat(y0[c][None], alphas.size, 0),
+                br = simulate_batch(body, np.repeat(y0[c][None], A, 0),
                                     t_all[frames], [spr], contact, rtol=rtol, atol=atol,
                                     max_step=max_step, min_step=min_step,
                                     should_cancel=should_cancel)
@@ -244,8 +260,7 @@ def _greedy_phase_simulation(body: BodyModel, thetas: List[Theta], edges: np.nda
                                   batched=True).joint_positions()
             before = best[0]
             for m in np.flatnonzero(br.alive):
-                done = np.concatenate(kept + [pr[:, m]])
-                e = sequence_errors(done - done.mean(axis=1, keepdims=True), ref)["mpjpe"]
+                e = score(pr[:, m])
                 if e < best[0]:
                     best = (float(e), SpringParams(kappa=sp0.kappa, q_rest=spr.q_rest[m],
                                                    damping=sp0.damping),
@@ -600,7 +615,8 @@ def run_steps(tracks: Tracks2D, model: ModelLike, *, body_height: Optional[float
             if not thetas:
                 raise SolverError("no valid Theta candidate", frame=0)
             passes = [0] + ([int(refine)] if refine > 0 else [])
-            outcomes = []
+            outcomes = []                     # (rounds, (sim, chosen, scores)) per pass run
+            memo: dict = {}
             for k, rounds in enumerate(passes):
                 # pass 0: the candidates' own springs; pass 1: with refined rest angles.  The
                 # whole-clip score decides (a refinement that helps one phase can spoil the
@@ -608,14 +624,14 @@ def run_steps(tracks: Tracks2D, model: ModelLike, *, body_height: Optional[float
                 gen = _greedy_phase_simulation(
                     body, thetas, edges, tracks.fps, rough_c, F, rtol=jm.simulation["rtol"],
                     atol=jm.simulation["atol"], max_step=jm.simulation["max_step"],
-                    refine=rounds, should_cancel=should_cancel)
+                    refine=rounds, memo=memo, should_cancel=should_cancel)
                 name = "refined rest angles" if rounds else "closest springs per phase"
                 try:
                     while True:
                         try:
                             p = next(gen)
                         except StopIteration as stop:
-                            outcomes.append((stop.value[2][-1], rounds) + stop.value)
+                            outcomes.append((rounds, stop.value))
                             break
                         yield (step(0.55 + 0.30 * (k + (p + 1) / P) / len(passes)),
                                f"simulation ({name}): phase {p + 1}/{P} done")
@@ -625,11 +641,12 @@ def run_steps(tracks: Tracks2D, model: ModelLike, *, body_height: Optional[float
                     failures.append(SolverError(
                         f"per-phase choice with refined rest angles: {exc.message}; kept the "
                         "unrefined one", frame=exc.frame))
-            _, rounds_used, sim, chosen, ph_scores = min(outcomes, key=lambda o: o[0])
+            # the whole-clip score is each pass's last phase score
+            rounds_used, (sim, chosen, ph_scores) = min(outcomes, key=lambda o: o[1][2][-1])
             if info is not None:
                 info["refined"] = bool(rounds_used)
-                info["pass_nrsfm_mpjpe"] = {("refined" if o[1] else "candidates"): o[0]
-                                            for o in outcomes}
+                info["pass_nrsfm_mpjpe"] = {("refined" if r else "candidates"): v[2][-1]
+                                            for r, v in outcomes}
             if F_sim != F:
                 sim = warp_simulation(sim, F, tracks.fps)
             what = "per phase: " + ", ".join(labels[c] for c in chosen)
