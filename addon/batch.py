@@ -173,8 +173,11 @@ def build_parser() -> argparse.ArgumentParser:
                          "overrides the file's otherwise")
     ap.add_argument("--refine", type=int, metavar="N",
                     help="rounds of rest-angle refinement per phase against the clip's NRSfM "
-                         "(theta-choice phase; 0: off, better for noisy tracks; default: "
+                         "(theta-choice phase; 0: off; default: "
                          "core.pipeline.REFINE)")
+    ap.add_argument("--integrator", choices=("rosw", "dp5"),
+                    help="integrator of the simulation: rosw (default: Rosenbrock-W, damping "
+                         "implicit, about 2x faster) or dp5 (Dormand-Prince 5, the paper's)")
     ap.add_argument("--theta-choice", choices=("phase", "best", "first"), default="phase",
                     help="phase (default): per motion phase, the k-NN regression's or a neighbour's springs, "
                          "whichever keeps the motion closest to the clip's NRSfM; best: one whole "
@@ -764,6 +767,8 @@ def run(args: argparse.Namespace) -> dict:
     model = args.model
     jm = pipeline.load_model(model)
     extra = {} if args.refine is None else {"refine": args.refine}
+    if args.integrator is not None:
+        extra["integrator"] = args.integrator
     result = pipeline.run(tracks, jm, body_height=args.height, body_mass=args.mass,
                           theta_choice=args.theta_choice, progress=progress, timings=timings,
                           info=info, **extra)

@@ -505,7 +505,7 @@ def prepare_run(context, filepath: str = "") -> RunJob:
     options = dict(body_height=float(props.effective("body_height")),
                    body_mass=float(props.effective("body_mass")),
                    camera_model=props.camera_model, theta_choice=props.theta_choice,
-                   refine=int(props.refine))
+                   refine=int(props.refine), integrator=props.integrator)
     return RunJob(tracks=tracks, model=model, model_label=label, options=options,
                   settings=settings, name=name, key=RUN_KEY_PREFIX + source,
                   given=filepath, notes=notes)

@@ -40,6 +40,14 @@ CAMERA_ITEMS = (
     ('perspective', "Perspective", "Pinhole camera with a per-frame focal length"),
 )
 
+INTEGRATOR_ITEMS = (
+    ('rosw', "Rosenbrock-W (Fast)",
+     "Contact and joint damping integrated implicitly: about 2x faster, joints within about "
+     "1 mm of Dormand-Prince"),
+    ('dp5', "Dormand-Prince 5 (Paper)",
+     "The paper's explicit integrator, as in training (slower: the stiff contact holds its "
+     "steps below 0.5 ms)"),
+)
 THETA_ITEMS = (
     ('phase', "Closest per Phase",
      "Per motion phase, the springs of the k-NN regression or of a neighbour, whichever keeps "
@@ -142,9 +150,15 @@ class MONOKINETICS_PG_scene(bpy.types.PropertyGroup):
         name="Refine Rest Angles",
         description=("Rounds of rest-angle refinement per motion phase against the clip's own "
                      "NRSfM reconstruction (Physical Parameters 'per phase' only; 0: off). "
-                     "It follows the reconstruction more closely, so use 0 for noisy tracks. "
+                     "The run with and the run without it are compared against the tracks "
+                     "and the closer is kept. "
                      "About doubles the simulation time"),
         default=1, min=0, max=5,   # core.pipeline.REFINE (not imported at enable time)
+    )
+    integrator: EnumProperty(
+        name="Integrator",
+        description="How the body simulation is integrated",
+        items=INTEGRATOR_ITEMS, default='rosw',   # core.pipeline.INTEGRATOR
     )
     run_info: StringProperty(
         name="Run Info", description="What the last Run did (model, neighbours, time)",

@@ -113,6 +113,7 @@ class MONOKINETICS_PT_run(bpy.types.Panel):
         row = box.row()
         row.enabled = props.theta_choice == 'phase'
         row.prop(props, "refine")
+        box.prop(props, "integrator")
         box.operator("monokinetics.reset_settings", icon='LOOP_BACK')
 
         ops = _operators()

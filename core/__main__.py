@@ -92,6 +92,8 @@ def _run(args: argparse.Namespace) -> int:
                   flush=True)
 
     extra = {} if args.refine is None else {"refine": args.refine}
+    if args.integrator is not None:
+        extra["integrator"] = args.integrator
     result = run(tracks, args.model, progress=progress, body_height=args.height,
                  body_mass=args.mass, n_neighbors=args.neighbors, camera_model=args.camera,
                  theta_choice=args.theta_choice, timings=timings, info=info, **extra)
@@ -256,8 +258,11 @@ def main(argv: Optional[Sequence[str]] = None) -> int:
     rn.add_argument("--neighbors", type=int, help="k of the k-NN (default: the model's)")
     rn.add_argument("--refine", type=int, metavar="N",
                     help="rounds of rest-angle refinement per phase against the clip's NRSfM "
-                         "(theta-choice phase; 0: off, better for noisy tracks; default: "
+                         "(theta-choice phase; 0: off; default: "
                          "core.pipeline.REFINE)")
+    rn.add_argument("--integrator", choices=("rosw", "dp5"),
+                    help="integrator of the simulation: rosw (default: Rosenbrock-W, damping "
+                         "implicit, about 2x faster) or dp5 (Dormand-Prince 5, the paper's)")
     rn.add_argument("--theta-choice", choices=("phase", "best", "first"), default="phase",
                     help="phase (default): per motion phase, the k-NN regression's or a neighbour's springs, "
                          "whichever keeps the motion closest to the clip's NRSfM; best: one whole "

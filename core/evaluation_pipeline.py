@@ -103,7 +103,7 @@ from .metrics import _kabsch, mpjpe, rigid_align, sequence_errors
 from .nrsfm.solver import reconstruct
 from .nrsfm.synthetic import CameraPath as SynthCameraPath
 from .nrsfm.synthetic import project, random_camera_path
-from .pipeline import REFINE
+from .pipeline import INTEGRATOR, REFINE
 from .physics.model import BodyModel, mean_bone_lengths
 from .types import Motion3D
 
@@ -158,6 +158,7 @@ class PipelineEvalSettings:
         springs closest to the clip's NRSfM; ``"best"``: one whole Theta chosen so;
         ``"first"``: the paper's k-NN regression).
     refine : the pipeline's ``refine`` (rounds of rest-angle refinement per phase; 0: off).
+    integrator : the pipeline's ``integrator`` (``"rosw"`` or ``"dp5"``).
     run_timeout_s : CPU seconds after which one pipeline run is stopped and counted as failed
         (``timeout``): a stiff regressed Theta can make the simulation crawl for minutes before
         it fails (None: no limit).  120 s: a 100-frame walk takes about 40 s with the refined
@@ -183,6 +184,7 @@ class PipelineEvalSettings:
     timing_repeats: int = 3
     theta_choice: str = "phase"
     refine: int = REFINE
+    integrator: str = INTEGRATOR
     run_timeout_s: Optional[float] = 120.0
 
     @classmethod
@@ -371,7 +373,7 @@ def _run_one(tracks, truth_world: np.ndarray, truth_cam: np.ndarray, jm: JointMo
         res = run(tracks, jm, body_height=body_height, body_mass=body_mass,
                   camera_model=st.camera_model, nrsfm_options=st.nrsfm_options, info=info,
                   theta_choice=st.theta_choice, refine=st.refine,
-                  timings=tim, should_cancel=over_budget)
+                  integrator=st.integrator, timings=tim, should_cancel=over_budget)
     except CancelledError:
         if not timed_out[0]:
             raise
@@ -752,7 +754,7 @@ def _timing(jm: JointModel, clips, tests: List[_TestSeq], st: PipelineEvalSettin
                                                                          jm.body_mass),
                 camera_model=st.camera_model, nrsfm_options=st.nrsfm_options, timings=tim,
                 theta_choice=st.theta_choice, refine=st.refine,
-                info=info, should_cancel=over)
+                integrator=st.integrator, info=info, should_cancel=over)
         except (MonoKineticsError, CancelledError) as exc:
             rows.append({"failed": f"{type(exc).__name__}: {exc}"})
             tick(f"timing run {r + 1} failed")
@@ -1222,6 +1224,9 @@ def main(argv: Optional[Sequence[str]] = None) -> int:
     ap.add_argument("--refine", type=int, default=PipelineEvalSettings.refine, metavar="N",
                     help="rounds of rest-angle refinement per phase (0: off; default "
                          "%(default)s)")
+    ap.add_argument("--integrator", choices=("rosw", "dp5"),
+                    default=PipelineEvalSettings.integrator,
+                    help="integrator of the simulations (default %(default)s)")
     ap.add_argument("--run-timeout", type=float, default=PipelineEvalSettings.run_timeout_s,
                     metavar="S", help="CPU seconds after which one run counts as failed "
                                       "(default %(default)s; 0: no limit)")
@@ -1241,7 +1246,7 @@ def main(argv: Optional[Sequence[str]] = None) -> int:
         clips = load_clips(files)
         kw = dict(seeds=tuple(int(s) for s in args.seeds.split(",") if s.strip()),
                   theta_choice=args.theta_choice, refine=args.refine,
-                  body_height=args.body_height, include_synthetic=args.include_synthetic)
+                  integrator=args.integrator, body_height=args.body_height, include_synthetic=args.include_synthetic)
         if args.quick:
             st = PipelineEvalSettings.quick(**kw)
         else:

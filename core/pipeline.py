@@ -45,7 +45,11 @@ How Theta meets a new subject (documented choices the paper leaves open)
   ``refine``): phase by phase the candidate spring set (regression or a neighbour's) closest to
   the clip's NRSfM is kept, and its rest angles are moved towards the NRSfM's joint angles
   (:func:`_greedy_phase_simulation`); the run with and the run without that refinement are
-  compared over the whole clip and the closer is kept.
+  compared over the whole clip by their 2D reprojection residual against the tracks (per-frame
+  weak-perspective cameras), and the closer is kept.
+* **Integrator** (``integrator``): Dormand-Prince 5(4) as in the paper (default), or a
+  Rosenbrock-W method with the contact and joint damping implicit
+  (:mod:`core.physics.rosw`; beyond the paper), which takes longer steps on the stiff contact.
 * **Divergence**: when the simulation of the regressed Theta diverges, each neighbour's own
   Theta is tried in order of distance (a warning says so); when all diverge a
   :class:`~core.errors.SolverError` names the frame where the first attempt failed.
@@ -68,7 +72,7 @@ from .nrsfm.solver import Reconstruction, reconstruct
 from .physics.fit import UPPER, Theta
 from .physics.kinematics import contact_positions
 from .physics.model import BodyModel, mean_bone_lengths
-from .physics.simulate import BODY_MIN_STEP, SimulationResult, simulate
+from .physics.simulate import BODY_MIN_STEP, SimulationResult, check_integrator, simulate
 from .result import Result
 from .types import Motion3D, Tracks2D
 
@@ -92,6 +96,14 @@ STAGES = ("nrsfm", "knn", "body", "simulation", "camera", "analysis")
 #: :data:`core.physics.simulate.BODY_MIN_STEP`): a candidate of a per-phase batch stepping
 #: below it is dropped, a single simulation fails with the frame.
 MIN_STEP = BODY_MIN_STEP
+#: Tolerances (rtol, atol) of the inference simulations with ``integrator="rosw"`` (the
+#: model's own, fitted with DP5, apply to ``"dp5"``).  On 1 s of the walk of
+#: ``benchmarks/bench_physics.py`` with the bundled models' contact, against a DP5 1e-8
+#: reference, they keep the joints within 0.8 mm and the GRF within 7 N (of 5 kN peaks) in a
+#: third of DP5's steps.
+ROSW_TOLERANCES = (1e-3, 1e-5)
+#: Default integrator of the inference simulations (``run_steps(integrator=...)``).
+INTEGRATOR = "rosw"
 
 _NINT = sk.N_INTERNAL_DOF
 
@@ -141,7 +153,7 @@ def _greedy_phase_simulation(body: BodyModel, thetas: List[Theta], edges: np.nda
                              fps: float, rough_c: np.ndarray, clip_frames: int, *, rtol: float,
                              atol: float, max_step: float, min_step: float = MIN_STEP,
                              refine: int = 0, memo: Optional[dict] = None,
-                             should_cancel: Cancel = None
+                             integrator: str = "dp5", should_cancel: Cancel = None
                              ) -> Generator[int, None,
                                             Tuple[SimulationResult, List[int], List[float]]]:
     """Phase by phase, the spring set (of ``thetas``) that keeps the motion closest to the
@@ -211,7 +223,7 @@ def _greedy_phase_simulation(body: BodyModel, thetas: List[Theta], edges: np.nda
             if bs is None:
                 bs = simulate_batch(body, y0, t_all[frames], [sp], ct, rtol=rtol, atol=atol,
                                     max_step=max_step, min_step=min_step,
-                                    should_cancel=should_cancel)
+                                    should_cancel=should_cancel, integrator=integrator)
                 if memo is not None and p == 0:
                     memo["phase0"] = bs
         except SolverError as exc:
@@ -252,7 +264,7 @@ def _greedy_phase_simulation(body: BodyModel, thetas: List[Theta], edges: np.nda
                 br = simulate_batch(body, np.repeat(y0[c][None], A, 0),
                                     t_all[frames], [spr], contact, rtol=rtol, atol=atol,
                                     max_step=max_step, min_step=min_step,
-                                    should_cancel=should_cancel)
+                                    should_cancel=should_cancel, integrator=integrator)
             except SolverError:
                 break
             pr = SimulationResult(t=t_all[frames], q=br.q, qd=br.qd, model=body, springs=[spr],
@@ -284,7 +296,8 @@ def _greedy_phase_simulation(body: BodyModel, thetas: List[Theta], edges: np.nda
 
 def simulate_clip(body: BodyModel, theta: Theta, edges: np.ndarray, fps: float, *,
                   rtol: float = 1e-4, atol: float = 1e-6, max_step: float = 0.01,
-                  min_step: float = MIN_STEP, should_cancel: Cancel = None
+                  min_step: float = MIN_STEP, integrator: str = "dp5",
+                  should_cancel: Cancel = None
                   ) -> Generator[Tuple[int, SimulationResult], None, SimulationResult]:
     """Simulate ``theta`` over the frames ``0 .. edges[-1] - 1`` phase by phase.
 
@@ -308,7 +321,7 @@ def simulate_clip(body: BodyModel, theta: Theta, edges: np.ndarray, fps: float, 
         try:
             part = simulate(body, y_q, y_qd, frames / fps, springs[p], contact, rtol=rtol,
                             atol=atol, max_step=max_step, min_step=min_step,
-                            should_cancel=should_cancel)
+                            should_cancel=should_cancel, integrator=integrator)
         except SolverError as exc:
             frame = a + int(exc.frame) if exc.frame is not None else a
             raise SolverError(f"phase {p}: {exc.message}", frame=frame) from None
@@ -349,6 +362,23 @@ def warp_simulation(sim: SimulationResult, n_frames: int, fps: float) -> Simulat
 # ----------------------------------------------------------------------------------------------
 # helpers
 # ----------------------------------------------------------------------------------------------
+def _reprojection_px(sim: SimulationResult, tracks: Tracks2D) -> float:
+    """RMS distance (pixels) of the tracks from the simulated joints under the best
+    weak-perspective camera of every frame (no smoothing; NaN when no camera fits).
+
+    Judges the refined and unrefined per-phase runs against the input itself: unlike the NRSfM
+    reconstruction, whose errors grow with the tracks' noise and bias the comparison, zero-mean
+    track noise adds the same expected amount to both runs' residuals.
+    """
+    try:
+        cam = recover_camera_path(sim.joint_positions(), tracks, joints=sk.JOINTS,
+                                  model="weak_perspective", smooth=0.0)
+    except MonoKineticsError:
+        return float("nan")
+    r = cam.residual_px[np.isfinite(cam.residual_px)]
+    return float(np.sqrt(np.mean(r ** 2))) if r.size else float("nan")
+
+
 def _yaw_about_z(lateral: np.ndarray) -> np.ndarray:
     """(F, 3, 3) rotations about Z turning +x onto each (F, 3) lateral vector's heading."""
     yaw = np.arctan2(lateral[:, 1], lateral[:, 0])
@@ -406,6 +436,7 @@ def run_steps(tracks: Tracks2D, model: ModelLike, *, body_height: Optional[float
               camera_model: str = "auto", camera_smooth: float = 0.1,
               timing: str = "auto", nrsfm_options: Optional[dict] = None,
               theta_choice: str = "phase", refine: int = REFINE,
+              integrator: str = INTEGRATOR,
               timings: Optional[Dict[str, float]] = None, info: Optional[dict] = None,
               should_cancel: Cancel = None
               ) -> Generator[Union[Tuple[float, str], Result], None, Result]:
@@ -451,10 +482,17 @@ def run_steps(tracks: Tracks2D, model: ModelLike, *, body_height: Optional[float
     refine : int
         ``theta_choice="phase"`` only: rounds of rest-angle refinement per phase (see
         :func:`_greedy_phase_simulation`; beyond the paper).  With ``refine`` > 0 the per-phase
-        choice runs twice, without and with the refinement, and the run closer to the NRSfM
-        reconstruction over the whole clip is kept (``info["refined"]``); 0: once, without.
-        The refinement follows the NRSfM more closely, noise included: with noisy tracks 0
-        is better (docs/evaluation.md).
+        choice runs twice, without and with the refinement, and the run whose joints reproject
+        closer to the tracks (RMS pixels under the best weak-perspective camera of every frame;
+        ``info["pass_reprojection_px"]``; the whole-clip NRSfM score
+        ``info["pass_nrsfm_mpjpe"]`` when no camera fits) is kept (``info["refined"]``); 0:
+        once, without (docs/evaluation.md).
+    integrator : {"dp5", "rosw"}
+        ``"rosw"`` (default, :data:`INTEGRATOR`): the Rosenbrock-W method of
+        :mod:`core.physics.rosw` (contact and joint damping implicit; beyond the paper) at
+        :data:`ROSW_TOLERANCES`: longer steps on the stiff contact, about 2x faster.
+        ``"dp5"``: Dormand-Prince 5(4), the paper's and the training's, at the model's
+        tolerances.
     timings : dict, optional
         Filled with the wall time (``timings[stage]``) and this process's CPU time
         (``timings[stage + "_cpu"]``) of every stage (:data:`STAGES`) and ``"total"``, s.
@@ -489,7 +527,12 @@ def run_steps(tracks: Tracks2D, model: ModelLike, *, body_height: Optional[float
             raise CancelledError("cancelled", path=src)
 
     _check_inputs(tracks, body_height, body_mass)
+    check_integrator(integrator)
     jm = load_model(model, category)
+    rtol, atol = ((jm.simulation["rtol"], jm.simulation["atol"]) if integrator == "dp5"
+                  else ROSW_TOLERANCES)
+    tol = dict(rtol=rtol, atol=atol, max_step=jm.simulation["max_step"],
+               integrator=integrator)
     F, P = tracks.n_frames, jm.n_phases
     min_frames = 2 * P + 1
     if F < min_frames:
@@ -622,9 +665,8 @@ def run_steps(tracks: Tracks2D, model: ModelLike, *, body_height: Optional[float
                 # whole-clip score decides (a refinement that helps one phase can spoil the
                 # phases after it)
                 gen = _greedy_phase_simulation(
-                    body, thetas, edges, tracks.fps, rough_c, F, rtol=jm.simulation["rtol"],
-                    atol=jm.simulation["atol"], max_step=jm.simulation["max_step"],
-                    refine=rounds, memo=memo, should_cancel=should_cancel)
+                    body, thetas, edges, tracks.fps, rough_c, F, **tol, refine=rounds,
+                    memo=memo, should_cancel=should_cancel)
                 name = "refined rest angles" if rounds else "closest springs per phase"
                 try:
                     while True:
@@ -641,14 +683,20 @@ def run_steps(tracks: Tracks2D, model: ModelLike, *, body_height: Optional[float
                     failures.append(SolverError(
                         f"per-phase choice with refined rest angles: {exc.message}; kept the "
                         "unrefined one", frame=exc.frame))
-            # the whole-clip score is each pass's last phase score
-            rounds_used, (sim, chosen, ph_scores) = min(outcomes, key=lambda o: o[1][2][-1])
+            # which pass: the 2D reprojection residual against the tracks (noise-free in
+            # expectation), else the whole-clip NRSfM score (each pass's last phase score)
+            sims = [(r, warp_simulation(v[0], F, tracks.fps) if F_sim != F else v[0], v)
+                    for r, v in outcomes]
+            px = [_reprojection_px(sm, tracks) if len(sims) > 1 else np.nan
+                  for _, sm, _ in sims]
+            key = px if np.all(np.isfinite(px)) else [v[2][-1] for _, _, v in sims]
+            rounds_used, sim, (_, chosen, ph_scores) = sims[int(np.argmin(key))]
             if info is not None:
+                name_of = lambda r: "refined" if r else "candidates"  # noqa: E731
                 info["refined"] = bool(rounds_used)
-                info["pass_nrsfm_mpjpe"] = {("refined" if r else "candidates"): v[2][-1]
-                                            for r, v in outcomes}
-            if F_sim != F:
-                sim = warp_simulation(sim, F, tracks.fps)
+                info["pass_nrsfm_mpjpe"] = {name_of(r): v[2][-1] for r, _, v in sims}
+                info["pass_reprojection_px"] = {name_of(r): float(e)
+                                                for (r, _, _), e in zip(sims, px)}
             what = "per phase: " + ", ".join(labels[c] for c in chosen)
             if rounds_used:
                 what += " (rest angles refined)"
@@ -676,8 +724,7 @@ def run_steps(tracks: Tracks2D, model: ModelLike, *, body_height: Optional[float
         except MonoKineticsError as exc:
             failures.append(SolverError(f"{what}: invalid Theta ({exc})", frame=0))
             continue
-        gen = simulate_clip(body, theta, edges, tracks.fps, rtol=jm.simulation["rtol"],
-                            atol=jm.simulation["atol"], max_step=jm.simulation["max_step"],
+        gen = simulate_clip(body, theta, edges, tracks.fps, **tol,
                             should_cancel=should_cancel)
         try:
             while True:

@@ -29,9 +29,9 @@ import numpy as np
 from ..errors import ShapeError, SolverError
 from .dynamics import Workspace
 from .forces import ContactParams, SpringParams
-from .integrate import IntegrationStats, dopri5
+from .integrate import IntegrationStats
 from .model import BodyModel
-from .simulate import BODY_MIN_STEP, _state_rhs
+from .simulate import BODY_MIN_STEP, _state_rhs, check_integrator, integrate_phase
 
 NDOF = BodyModel.n_dof
 
@@ -115,15 +115,18 @@ def simulate_batch(model: BodyModel, y0: np.ndarray, t_eval: np.ndarray,
                    min_step: float = BODY_MIN_STEP, max_velocity: float = 200.0,
                    max_penetration: float = 0.05, max_tilt: float = 1.3,
                    stats: Optional[IntegrationStats] = None,
-                   should_cancel: Optional[Callable[[], bool]] = None) -> BatchSimulation:
+                   should_cancel: Optional[Callable[[], bool]] = None,
+                   integrator: str = "dp5") -> BatchSimulation:
     """Simulate a batch of states ``y0 = [q, qd]`` (B, 58) to the times ``t_eval``.
 
     ``springs`` holds one (batched or shared) :class:`SpringParams` per phase, switching at
     ``phase_times`` (a boundary time belongs to the later phase, as in
     :func:`core.physics.simulate`).  Members that diverge are frozen (see the module
     docstring); the integrator's own failures (step below ``min_step``) still raise
-    :class:`core.errors.SolverError`.
+    :class:`core.errors.SolverError`.  ``integrator``: ``"dp5"`` or ``"rosw"``
+    (:data:`core.physics.simulate.INTEGRATORS`).
     """
+    check_integrator(integrator)
     y = np.array(y0, dtype=float)
     if y.ndim != 2 or y.shape[1] != 2 * NDOF:
         raise ShapeError(f"y0 must have shape (B, {2 * NDOF}), got {y.shape}")
@@ -158,9 +161,10 @@ def simulate_batch(model: BodyModel, y0: np.ndarray, t_eval: np.ndarray,
             check = _checker(model, contact, dead, died_at, max_velocity, max_penetration,
                              max_tilt)
             try:
-                Y = dopri5(rhs, ta, y, times, rtol=rtol, atol=atol, max_step=max_step,
-                           min_step=min_step, stats=st, should_cancel=should_cancel,
-                           check=check)
+                Y = integrate_phase(integrator, rhs, model, sp, contact, ta, y, times,
+                                    rtol=rtol, atol=atol, max_step=max_step,
+                                    min_step=min_step, stats=st,
+                                    should_cancel=should_cancel, check=check)
                 break
             except SolverError as exc:
                 # the step size collapsed: freeze the member the integrator names (or, when it

@@ -35,6 +35,28 @@ NDOF = BodyModel.n_dof
 #: (:func:`core.physics.fit_sim.simulate_batch`) or the simulation fails with the frame.
 BODY_MIN_STEP = 1e-6
 
+#: Integrators of :func:`simulate` and :func:`core.physics.fit_sim.simulate_batch`: ``"dp5"``
+#: (Dormand-Prince 5(4), the paper's; the default) or ``"rosw"`` (a Rosenbrock-W method with
+#: the damping implicit, :mod:`core.physics.rosw`; beyond the paper, for the contact stiffness).
+INTEGRATORS = ("dp5", "rosw")
+
+
+def check_integrator(integrator: str) -> str:
+    if integrator not in INTEGRATORS:
+        raise InvalidValueError(f"integrator must be one of {INTEGRATORS}, got {integrator!r}")
+    return integrator
+
+
+def integrate_phase(integrator: str, rhs, model: BodyModel, springs: SpringParams,
+                    contact: Optional[ContactParams], t0: float, y: np.ndarray,
+                    times: np.ndarray, **kw) -> np.ndarray:
+    """One phase of a body simulation with ``integrator`` (:data:`INTEGRATORS`); ``kw`` are
+    :func:`core.physics.integrate.dopri5`'s options."""
+    if check_integrator(integrator) == "dp5":
+        return dopri5(rhs, t0, y, times, **kw)
+    from .rosw import BodyDamping, rosw34
+    return rosw34(rhs, BodyDamping(model, springs, contact), t0, y, times, **kw)
+
 
 def _state_rhs(model: BodyModel, springs: SpringParams, contact: Optional[ContactParams],
                ws: Optional[Workspace] = None):
@@ -216,7 +238,8 @@ def simulate(model: BodyModel, q0, qd0, t_eval, springs: Union[None, SpringParam
              max_velocity: float = 200.0, max_energy_gain: Optional[float] = None,
              max_penetration: float = 0.05, check_every: int = 5,
              progress: Optional[Callable[[float, str], None]] = None,
-             should_cancel: Optional[Callable[[], bool]] = None) -> SimulationResult:
+             should_cancel: Optional[Callable[[], bool]] = None,
+             integrator: str = "dp5") -> SimulationResult:
     """Simulate the model from ``(q0, qd0)`` and return the states at ``t_eval``.
 
     Parameters
@@ -248,11 +271,15 @@ def simulate(model: BodyModel, q0, qd0, t_eval, springs: Union[None, SpringParam
         initial energy + 1 J, per phase); m.
     check_every : int
         Run the energy / floor checks every this many accepted steps.
+    integrator : {"dp5", "rosw"}
+        Dormand-Prince 5(4) (the paper's, the default) or the Rosenbrock-W method of
+        :mod:`core.physics.rosw` (damping implicit: longer steps on the stiff contact).
 
     Returns
     -------
     SimulationResult
     """
+    check_integrator(integrator)
     qb, single = as_batch(q0, NDOF, "q0")
     qdb, _ = as_batch(qd0, NDOF, "qd0")
     if qdb.shape != qb.shape:
@@ -341,10 +368,10 @@ def simulate(model: BodyModel, q0, qd0, t_eval, springs: Union[None, SpringParam
                 progress(((ta - bounds[0]) + frac * (tb - ta)) / max(total, 1e-300), msg)
 
         try:
-            Y = dopri5(rhs, ta, y, times, rtol=rtol, atol=atol, max_step=max_step,
-                       min_step=min_step, check=check,
-                       should_cancel=should_cancel, progress=prog if progress else None,
-                       stats=stats)
+            Y = integrate_phase(integrator, rhs, model, sp, contact, ta, y, times, rtol=rtol,
+                                atol=atol, max_step=max_step, min_step=min_step, check=check,
+                                should_cancel=should_cancel,
+                                progress=prog if progress else None, stats=stats)
         except SolverError as exc:
             if exc.frame is None and hasattr(exc, "time"):
                 raise SolverError(exc.message, frame=frame_of(exc.time)) from None

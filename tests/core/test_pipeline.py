@@ -308,20 +308,41 @@ def test_rest_angle_refinement_undoes_a_shifted_rest_angle(synthetic):
         assert left.mean() < 0.5 * 0.15, (p, left)
 
 
-def test_refined_and_unrefined_runs_the_closer_is_kept(synthetic, own_runs):
+def test_refined_and_unrefined_runs_the_closer_in_2d_is_kept(synthetic, own_runs, monkeypatch):
     jm, motions, _ = synthetic
     tracks = own_runs[2][0]
     info = {}
     run(tracks, jm, camera_model="weak_perspective", info=info, theta_choice="phase", refine=1)
-    scores = info["pass_nrsfm_mpjpe"]
-    assert set(scores) == {"candidates", "refined"}
-    assert info["refined"] == (scores["refined"] < scores["candidates"])
-    assert info["phase_nrsfm_mpjpe"][-1] == min(scores.values())
+    scores, px = info["pass_nrsfm_mpjpe"], info["pass_reprojection_px"]
+    assert set(scores) == set(px) == {"candidates", "refined"}
+    assert all(np.isfinite(v) and v >= 0 for v in px.values())
+    assert info["refined"] == (px["refined"] < px["candidates"])
+    kept = "refined" if info["refined"] else "candidates"
+    assert info["phase_nrsfm_mpjpe"][-1] == scores[kept]
     assert ("rest angles refined" in info["theta_source"]) == info["refined"]
     info0 = {}
     run(tracks, jm, camera_model="weak_perspective", info=info0, theta_choice="phase", refine=0)
     assert set(info0["pass_nrsfm_mpjpe"]) == {"candidates"} and not info0["refined"]
     assert info0["pass_nrsfm_mpjpe"]["candidates"] == pytest.approx(scores["candidates"])
+    # no camera fits: the whole-clip NRSfM score decides
+    import core.pipeline as pl
+    monkeypatch.setattr(pl, "_reprojection_px", lambda sim, tr: float("nan"))
+    info2 = {}
+    run(tracks, jm, camera_model="weak_perspective", info=info2, theta_choice="phase", refine=1)
+    s2 = info2["pass_nrsfm_mpjpe"]
+    assert info2["refined"] == (s2["refined"] < s2["candidates"])
+    assert info2["phase_nrsfm_mpjpe"][-1] == min(s2.values())
+
+
+def test_reprojection_residual_is_zero_for_the_simulations_own_projection(own_runs):
+    from core.pipeline import _reprojection_px
+    tracks, res = own_runs[2][0], own_runs[2][1]
+    sim = type("Sim", (), {"joint_positions": lambda self: res.positions})()
+    assert _reprojection_px(sim, tracks) > 0.5             # the simulation is not the truth
+    motion = type("M", (), {"positions": res.positions, "joints": list(res.joints),
+                            "fps": tracks.fps})()
+    own = _tracks(motion, seed=7)[0]
+    assert _reprojection_px(sim, own) < 1e-6
 
 
 def test_phase_choice_in_the_pipeline(synthetic, own_runs):

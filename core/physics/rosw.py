@@ -1,0 +1,290 @@
+"""A linearly implicit (Rosenbrock-W) integrator for the contact-stiff body model; beyond the
+paper, which integrates with Dormand-Prince 5 (:func:`core.physics.integrate.dopri5` stays the
+reference and the default).
+
+Why: the contact damping of Eq. 8 (friction ``d_h`` and vertical ``d_v`` on the light foot
+segments) and the joint damping of Eq. 7 give the right-hand side real eigenvalues of several
+thousand 1/s (``benchmarks/bench_physics.py``, section 5): an explicit method is stable only for
+``h |lambda| <= 3.3``, about 0.5 ms with the bundled models' contact, whatever the tolerance.
+Without the damping terms the bound is about 7 ms.  A W-method treats a matrix ``W`` implicitly
+and everything else explicitly, and keeps its order for *any* ``W`` (Hairer & Wanner, *Solving
+ODEs II*, Sec. IV.7), so ``W`` can be just the damping part of the Jacobian, frozen over a step.
+
+Method: ROS34PW2 (Rang & Angermann 2005; 4 stages, order 3, embedded order 2, L-stable as a
+Rosenbrock method), in the transformed variables ``u_i = sum_j gamma_ij k_j`` (Hairer & Wanner
+IV.7, Eq. 7.25) so that no stage multiplies by ``W``::
+
+    (1 / (h gamma) I - W) u_i = f(y0 + sum_{j<i} a_ij u_j) + sum_{j<i} (c_ij / h) u_j
+    y1 = y0 + sum_i m_i u_i,  error = sum_i (m_i - m^_i) u_i
+
+The stage right-hand sides of an autonomous system need no time derivative.  Output at the frame
+times by cubic Hermite interpolation between accepted steps from ``y`` and ``f(y)`` at both ends
+(``f(y1)`` is the next step's first stage, so a step costs 4 right-hand sides).  Steps share one
+size over the batch as in :func:`core.physics.integrate.dopri5` (every member meets the
+tolerance).
+
+For the body (:class:`BodyDamping`) the state is ``y = [q, qd]`` and ``W = [[0, 0], [0, -M^-1 K]]``
+with ``K = sum_p J_p^T C_p J_p + diag(d)``: ``J_p`` the contact point Jacobians, ``C_p`` the
+derivative of the contact force (Eq. 8) with respect to the point velocity (minus; clipped at
+0), ``d`` the joint damping (Eq. 7).  The stage solve is then ``x_q = h gamma r_q`` and one SPD
+system ``(M + h gamma K) x_qd = h gamma M r_qd`` per member, factored once per step size.
+"""
+from __future__ import annotations
+
+from typing import Callable, Optional
+
+import numpy as np
+
+from ..errors import CancelledError, InvalidValueError, ShapeError, SolverError
+from .integrate import IntegrationStats, _rms
+
+# ROS34PW2 (Rang & Angermann, BIT 45, 2005): alpha (a), gamma (g, lower, diagonal GAMMA), b, b^
+GAMMA = 4.3586652150845900e-01
+_ALPHA = np.array([[0.0, 0.0, 0.0, 0.0],
+                   [8.7173304301691801e-01, 0.0, 0.0, 0.0],
+                   [8.4457060015369423e-01, -1.1299064236484185e-01, 0.0, 0.0],
+                   [0.0, 0.0, 1.0, 0.0]])
+_GAM = np.array([[GAMMA, 0.0, 0.0, 0.0],
+                 [-8.7173304301691801e-01, GAMMA, 0.0, 0.0],
+                 [-9.0338057013044082e-01, 5.4180672388095326e-02, GAMMA, 0.0],
+                 [2.4212380706095346e-01, -1.2232505839045147e+00, 5.4526025533510214e-01,
+                  GAMMA]])
+_B = np.array([2.4212380706095346e-01, -1.2232505839045147e+00, 1.5452602553351020e+00,
+               4.3586652150845900e-01])
+_BHAT = np.array([3.7810903145819369e-01, -9.6042292212423178e-02, 0.5,
+                  2.1793326075422950e-01])
+# transformed coefficients (Hairer & Wanner IV.7, Eq. 7.25)
+_GINV = np.linalg.inv(_GAM)
+_A = _ALPHA @ _GINV                       # stage arguments y0 + sum_j A_ij u_j
+_CC = np.diag(1.0 / np.diag(_GAM)) - _GINV   # C_ij (j < i): + C_ij / h u_j
+_M = _B @ _GINV
+_ME = (_B - _BHAT) @ _GINV
+ORDER = 3
+#: Step-size controller: safety factor, largest growth per step.  (W is recomputed at every
+#: accepted step: reusing it for 2 or 3 steps, which a W-method allows, rejected more steps and
+#: saved nothing on the bench walk.)
+SAFETY, MAX_GROWTH = 0.9, 5.0
+
+
+def rosw34(fun: Callable[[float, np.ndarray], np.ndarray],
+           lin: Callable[[np.ndarray], object], t0: float, y0: np.ndarray,
+           t_eval: np.ndarray, *, rtol: float = 1e-4, atol: float = 1e-6,
+           max_step: float = np.inf, first_step: Optional[float] = None,
+           min_step: float = 1e-12, max_steps: int = 10_000_000,
+           check: Optional[Callable[[float, np.ndarray], None]] = None,
+           should_cancel: Optional[Callable[[], bool]] = None,
+           progress: Optional[Callable[[float, str], None]] = None,
+           stats: Optional[IntegrationStats] = None) -> np.ndarray:
+    """Integrate the autonomous ``y' = fun(t, y)`` for a batch of states (B, n) to ``t_eval``.
+
+    ``lin(y)`` returns an object whose ``solve(hg, r)`` gives ``x`` (B, n) with
+    ``(I / hg - W(y)) x = r`` for the W of the step starting at ``y`` (see the module
+    docstring); the other arguments and the return value are those of
+    :func:`core.physics.integrate.dopri5`.
+    """
+    y = np.array(y0, dtype=float)
+    if y.ndim != 2:
+        raise ShapeError(f"y0 must have shape (B, n), got {y.shape}")
+    te = np.asarray(t_eval, dtype=float)
+    if te.ndim != 1 or te.size == 0:
+        raise ShapeError(f"t_eval must be a non-empty 1-D array, got shape {te.shape}")
+    if np.any(np.diff(te) < 0) or te[0] < t0 - 1e-12:
+        raise InvalidValueError("t_eval must be non-decreasing and start at or after t0")
+    if not (rtol > 0 and atol > 0):
+        raise InvalidValueError(f"rtol and atol must be positive, got {rtol}, {atol}")
+    st = stats if stats is not None else IntegrationStats()
+    out = np.empty((te.size,) + y.shape)
+    t_end = float(te[-1])
+    t = float(t0)
+    f0 = np.asarray(fun(t, y), dtype=float)
+    st.n_rhs += 1
+    i_out = 0
+    while i_out < te.size and te[i_out] <= t + 1e-14:
+        out[i_out] = y
+        i_out += 1
+    if i_out == te.size:
+        return out
+    span = t_end - t
+    h = min(1e-3 if first_step is None else float(first_step), span, max_step)
+    h = max(h, min_step)
+    n_per = y.shape[1]
+    U = np.empty((4,) + y.shape)
+    rejected_last = False
+    bad_member = 0
+    lin_y = None
+    while t < t_end:
+        if st.n_steps + st.n_rejected >= max_steps:
+            err_ = SolverError(f"more than {max_steps} steps before t = {t_end:.6g} s "
+                               f"(stopped at t = {t:.6g} s)")
+            err_.time = t
+            raise err_
+        if h < min_step:
+            err_ = SolverError(f"step size fell below {min_step:g} s at t = {t:.6g} s (stiff or "
+                               f"singular dynamics; worst batch member {bad_member})")
+            err_.time = t
+            raise err_
+        last = t + h >= t_end - 1e-12 * max(1.0, abs(t_end))
+        if last:
+            h = t_end - t
+        if lin_y is None:
+            lin_y = lin(y)                       # W frozen over the step (a W-method)
+        hg = h * GAMMA
+        solve = lin_y.factor(hg)
+        with np.errstate(all="ignore"):
+            for i in range(4):
+                if i == 0:
+                    r = f0.copy()
+                else:
+                    arg = y + np.tensordot(_A[i, :i], U[:i], axes=1)
+                    r = np.asarray(fun(t + h, arg), dtype=float)
+                    r += np.tensordot(_CC[i, :i] / h, U[:i], axes=1)
+                    st.n_rhs += 1
+                U[i] = solve(r)
+            y_new = y + np.tensordot(_M, U, axes=1)
+            err_vec = np.tensordot(_ME, U, axes=1)
+            scale = np.maximum(np.abs(y), np.abs(y_new))
+            scale *= rtol
+            scale += atol
+            err_vec /= scale
+            err_m = np.sqrt(np.einsum("bn,bn->b", err_vec, err_vec) / n_per)
+        err = float(err_m.max()) if np.all(np.isfinite(err_m)) else np.inf
+        if err <= 1.0:
+            f1 = np.asarray(fun(t + h, y_new), dtype=float)
+            st.n_rhs += 1
+            t_new = t + h
+            j = i_out
+            while j < te.size and te[j] <= t_new + 1e-12:
+                j += 1
+            if j > i_out:
+                # cubic Hermite from (y, f0) and (y_new, f1)
+                th = ((te[i_out:j] - t) / h)[:, None, None]
+                th2, th3 = th * th, th * th * th
+                out[i_out:j] = ((2 * th3 - 3 * th2 + 1) * y + (th3 - 2 * th2 + th) * (h * f0)
+                                + (3 * th2 - 2 * th3) * y_new + (th3 - th2) * (h * f1))
+                i_out = j
+            y, f0, t = y_new, f1, (t_end if last else t_new)
+            lin_y = None
+            st.n_steps += 1
+            st.h_min = min(st.h_min, h)
+            st.h_max = max(st.h_max, h)
+            if check is not None:
+                check(t, y)
+            if should_cancel is not None and should_cancel():
+                raise CancelledError(f"integration cancelled at t = {t:.6g} s")
+            if progress is not None and st.n_steps % 50 == 0:
+                progress(min(1.0, (t - t0) / max(span, 1e-300)), f"t = {t:.3f} s")
+            factor = MAX_GROWTH if err == 0 else min(MAX_GROWTH, max(
+                0.2, SAFETY * err ** (-1.0 / ORDER)))
+            if rejected_last:
+                factor = min(factor, 1.0)
+            rejected_last = False
+            h = min(h * factor, max_step)
+        else:
+            st.n_rejected += 1
+            rejected_last = True
+            fin = np.isfinite(err_m)
+            bad_member = int(np.argmin(fin)) if not fin.all() else int(np.argmax(err_m))
+            h *= 0.2 if not np.isfinite(err) else max(0.2, SAFETY * err ** (-1.0 / ORDER))
+    while i_out < te.size:
+        out[i_out] = y
+        i_out += 1
+    return out
+
+
+class _BodyFactor:
+    """The damping linearisation of one state batch: ``factor(hg)`` -> stage solver."""
+
+    def __init__(self, M: np.ndarray, K: np.ndarray, n: int) -> None:
+        self.M, self.K, self.n = M, K, n
+
+    def factor(self, hg: float) -> Callable[[np.ndarray], np.ndarray]:
+        from ._engine import _AUG
+        n = self.n
+        aug = np.empty((self.M.shape[0],) + _AUG.shape)
+        aug[:] = _AUG
+        np.multiply(self.K, hg, out=aug[:, :n, :n])
+        aug[:, :n, :n] += self.M
+        try:
+            # [[A, I], [I, c I]] = L L^T holds A^-T's factor L_A^-T in L's lower-left block
+            # (as core.physics._engine.cholesky_solve: no LU, which OpenBLAS multi-threads)
+            X = np.linalg.cholesky(aug)[:, n:, :n]
+        except np.linalg.LinAlgError:
+            raise SolverError("M + h gamma K is not positive definite (degenerate model)") \
+                from None
+        XT = np.swapaxes(X, -1, -2)
+        MX = hg * self.M
+
+        def solve(r: np.ndarray) -> np.ndarray:
+            x = np.empty_like(r)
+            np.multiply(r[:, :n], hg, out=x[:, :n])
+            b = (MX @ r[:, n:, None])
+            x[:, n:] = (X @ (XT @ b))[..., 0]
+            return x
+
+        return solve
+
+
+class BodyDamping:
+    """``lin`` of :func:`rosw34` for the body model: the contact damping (Eq. 8) and joint
+    damping (Eq. 7) part of the Jacobian, ``W = [[0, 0], [0, -M^-1 K]]`` (module docstring).
+
+    ``springs`` is one phase's :class:`core.physics.forces.SpringParams` (its damping; scalar
+    or per member), ``contact`` a :class:`core.physics.forces.ContactParams` or None.
+    """
+
+    def __init__(self, model, springs, contact) -> None:
+        from .dynamics import Workspace
+        from .model import TOPOLOGY
+        self.model = model
+        self.contact = contact
+        self.ws = Workspace(model)
+        self.n = model.n_dof
+        self.cseg = np.asarray(model.contact_segment)
+        top = TOPOLOGY
+        # mask[p, k]: DOF k moves contact point p (its segment or an ancestor's)
+        self.mask = top.anc_seg[self.cseg][:, top.dof_segment].astype(float)
+        d = np.asarray(springs.damping, dtype=float)
+        self.damping = d if d.ndim == 2 else d[None]
+
+    def point_jacobians(self, q: np.ndarray, update: bool = True) -> np.ndarray:
+        """Contact point Jacobians (B, P, 3, 29) (``v_p = J_p qd``) and positions (B, P, 3);
+        ``update=False``: of the workspace's current states."""
+        if update:
+            self.ws.update(q, checked=False)
+        kin = self.ws.kin
+        pos = self.ws.contact_positions()                            # (B, P, 3)
+        axis, point = kin.axis, kin.dof_point                         # (B, 29, 3)
+        J = np.cross(axis[:, None], pos[:, :, None] - point[:, None])  # (B, P, 29, 3)
+        J[:, :, 0:3] = axis[:, None, 0:3]
+        J *= self.mask[None, :, :, None]
+        return np.swapaxes(J, -1, -2), pos
+
+    def __call__(self, y: np.ndarray) -> _BodyFactor:
+        n = self.n
+        y = np.where(np.isfinite(y), y, 0.0)
+        q, qd = y[:, :n], y[:, n:]
+        B = y.shape[0]
+        self.ws.update(q, qd, checked=False)
+        M = self.ws.mass_matrix()
+        K = np.zeros((B, n, n))
+        idx = np.arange(6, n)
+        K[:, idx, idx] = self.damping
+        c = self.contact
+        if c is not None:
+            from .forces import sigmoid
+            J, pos = self.point_jacobians(q, update=False)
+            P = pos.shape[1]
+            Jf = J.reshape(B, 3 * P, n)
+            vel = (Jf @ qd[:, :, None]).reshape(B, P, 3)
+            kv, dv, dh = (np.reshape(getattr(c, a), (-1, 1)) for a in ("kappa_v", "d_v", "d_h"))
+            depth = c.floor_height - pos[..., 2]
+            gate = sigmoid(c.s2 * depth)
+            fv = (kv * depth - dv * vel[..., 2]) * gate
+            s = sigmoid(c.s1 * fv)
+            C = np.empty(pos.shape)
+            C[..., :2] = (dh * gate)[..., None]
+            # -dF_z / d v_z of F_v sigma(s1 F_v), clipped at 0 (W may be any matrix)
+            C[..., 2] = np.maximum(dv * gate * (s + c.s1 * fv * s * (1.0 - s)), 0.0)
+            JC = Jf * np.sqrt(C).reshape(B, 3 * P, 1)
+            K += np.swapaxes(JC, -1, -2) @ JC                     # sum_p J_p^T C_p J_p
+        return _BodyFactor(M, K, n)

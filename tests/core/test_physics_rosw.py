@@ -1,0 +1,168 @@
+"""The Rosenbrock-W integrator (core.physics.rosw): order, stiff stability, the body's damping
+linearisation, and agreement with the Dormand-Prince reference on contact-stiff walking."""
+import numpy as np
+import pytest
+
+from core.errors import InvalidValueError
+from core.physics import BodyModel, ContactParams, SpringParams, simulate
+from core.physics._engine import BATCH_MIN
+from core.physics.dynamics import Workspace
+from core.physics.fit_sim import simulate_batch
+from core.physics.integrate import IntegrationStats, dopri5
+from core.physics.rosw import BodyDamping, rosw34
+from tests.core.test_physics_model import LENGTHS
+
+
+class _Exact:
+    """``lin`` for a linear system y' = A y with W = A (or any given W)."""
+
+    def __init__(self, W):
+        self.W = np.asarray(W, float)
+
+    def __call__(self, y):
+        return self
+
+    def factor(self, hg):
+        inv = np.linalg.inv(np.eye(len(self.W)) / hg - self.W)
+        return lambda r: r @ inv.T
+
+
+def _linear_system():
+    # a stiff decay (-1e4 1/s) coupled to a slow oscillator (1 rad/s)
+    A = np.array([[-1e4, 1e4 - 1.0, 0.0], [0.0, 0.0, 1.0], [0.0, -1.0, 0.0]])
+    y0 = np.array([[0.0, 1.0, 0.0]])
+    t = np.linspace(0.0, 2.0, 21)
+    w, V = np.linalg.eig(A)
+    exact = np.stack([(V @ np.diag(np.exp(w * ti)) @ np.linalg.solve(V, y0[0])).real
+                      for ti in t])
+    return A, y0, t, exact
+
+
+def test_stiff_linear_system_with_exact_w_takes_long_steps_and_is_accurate():
+    A, y0, t, exact = _linear_system()
+    st = IntegrationStats()
+    out = rosw34(lambda t_, y: y @ A.T, _Exact(A), 0.0, y0, t, rtol=1e-6, atol=1e-9, stats=st)
+    np.testing.assert_allclose(out[:, 0], exact, atol=2e-5)
+    # the stiff mode would hold an explicit method at h <= 3.3e-4 s: >= 6000 steps over 2 s
+    assert st.n_steps < 400, st.n_steps
+    st5 = IntegrationStats()
+    dopri5(lambda t_, y: y @ A.T, 0.0, y0, t, rtol=1e-6, atol=1e-9, stats=st5)
+    assert st5.n_steps > 10 * st.n_steps
+
+
+def test_order_three_for_any_w():
+    # W-method: third order whatever W is (here W = 0 and W = half the Jacobian) on a smooth
+    # nonlinear problem; fixed steps (rtol huge, max_step h) halve -> error / 8
+    def fun(t_, y):
+        return np.stack([y[:, 1], -np.sin(y[:, 0]) - 0.1 * y[:, 1]], axis=1)
+    y0 = np.array([[1.0, 0.0]])
+    t = np.array([0.0, 1.0])
+    ref = dopri5(fun, 0.0, y0, t, rtol=1e-12, atol=1e-14)[-1]
+    for W in (np.zeros((2, 2)), 0.5 * np.array([[0.0, 1.0], [-np.cos(1.0), -0.1]])):
+        errs = []
+        for h in (0.1, 0.05, 0.025):
+            out = rosw34(fun, _Exact(W), 0.0, y0, t, rtol=1e9, atol=1e9, max_step=h,
+                         first_step=h)
+            errs.append(np.abs(out[-1] - ref).max())
+        rates = np.log2(np.array(errs[:-1]) / np.array(errs[1:]))
+        assert np.all(rates > 2.6), (W, errs, rates)
+
+
+@pytest.fixture(scope="module")
+def model():
+    return BodyModel.from_segment_lengths(LENGTHS, 75.0)
+
+
+@pytest.mark.parametrize("B", [3, BATCH_MIN + 2])
+def test_contact_point_jacobians_give_the_point_velocities(model, B):
+    rng = np.random.default_rng(B)
+    q = model.neutral_q() + rng.normal(0, 0.3, (B, 29))
+    qd = rng.normal(0, 1.0, (B, 29))
+    bd = BodyDamping(model, SpringParams(100.0, 0.0, 1.0), ContactParams())
+    J, pos = bd.point_jacobians(q)
+    ws = Workspace(model).update(q, qd)
+    v = ws.point_velocities(model.contact_segment, ws.contact_positions())
+    np.testing.assert_allclose(np.einsum("bpik,bk->bpi", J, qd), v, atol=1e-12)
+    np.testing.assert_allclose(pos, ws.contact_positions(), atol=1e-12)
+
+
+@pytest.mark.parametrize("depth", [3e-3, 2e-6])
+def test_damping_matrix_is_the_velocity_jacobian_of_the_damping_forces(model, depth):
+    # K qd = -(generalised contact damping force + joint damping), to first order in qd, with
+    # the lowest points ``depth`` in the floor (at 2e-6 m F_v is ~0.05 N, where the no-pull
+    # factor sigma(s1 F_v) of Eq. 8 bends); checked against finite differences of the RHS
+    from core.physics.simulate import state_derivative
+    q = model.neutral_q()
+    q[2] -= depth + min(p[2] for p in _contacts(model, q))
+    rng = np.random.default_rng(1)
+    qd = rng.normal(0, 0.05, 29)
+    qd[:3] = 0.0                       # no sliding: the points stay at ``depth``
+    springs = SpringParams(kappa=200.0, q_rest=0.0, damping=4.0)
+    contact = ContactParams(kappa_v=5e4, d_v=500.0, d_h=2000.0)
+    f = BodyDamping(model, springs, contact)(np.concatenate([q, qd])[None])
+    ws = Workspace(model).update(q[None], qd[None])
+    M = ws.mass_matrix()[0]
+    eps = 1e-6
+    jac = np.empty((29, 29))
+    for k in range(29):
+        dq = np.zeros(29)
+        dq[k] = eps
+        jac[:, k] = (state_derivative(model, q, qd + dq, springs, contact)
+                     - state_derivative(model, q, qd - dq, springs, contact)) / (2 * eps)
+    # d qdd / d qd = -M^-1 K + (Coriolis terms, small at these velocities)
+    np.testing.assert_allclose(M @ jac, -f.K[0], atol=2e-3 * np.abs(f.K).max())
+
+
+def _contacts(model, q):
+    return Workspace(model).update(q[None]).contact_positions()[0]
+
+
+def _walk(model):
+    import sys
+    from pathlib import Path
+    sys.path.insert(0, str(Path(__file__).resolve().parents[2] / "benchmarks"))
+    from bench_physics import walking_setup
+    q0, qd0, sets, _ = walking_setup(model)
+    return q0, qd0, sets, ContactParams(kappa_v=5e4, d_v=500.0, d_h=2000.0)
+
+
+def test_contact_walk_matches_dormand_prince_in_fewer_steps(model):
+    q0, qd0, sets, ct = _walk(model)
+    t = np.linspace(0.0, 0.6, 37)
+    kw = dict(phase_times=[0.5])
+    ref = simulate(model, q0, qd0, t, sets, ct, rtol=1e-7, atol=1e-9, **kw)
+    dp5 = simulate(model, q0, qd0, t, sets, ct, rtol=1e-4, atol=1e-6, **kw)
+    rw = simulate(model, q0, qd0, t, sets, ct, rtol=1e-3, atol=1e-5, integrator="rosw", **kw)
+    P0 = ref.joint_positions()
+    assert np.abs(rw.joint_positions() - P0).max() < 2e-3          # m
+    assert np.abs(rw.grf() - ref.grf()).max() < 0.01 * np.abs(ref.grf()).max()
+    assert ref.grf()[:, 2].max() > 500.0                             # really in contact
+    assert rw.stats.n_steps < 0.5 * dp5.stats.n_steps, (rw.stats.n_steps, dp5.stats.n_steps)
+
+
+def test_batched_rosw_equals_single_members(model):
+    q0, qd0, sets, ct = _walk(model)
+    t = np.linspace(0.0, 0.3, 13)
+    rng = np.random.default_rng(3)
+    Q = np.stack([q0, q0 + rng.normal(0, 0.02, 29)])
+    Q[:, 2] = q0[2]
+    QD = np.stack([qd0, qd0])
+    kw = dict(rtol=1e-3, atol=1e-5, integrator="rosw")
+    both = simulate(model, Q, QD, t, sets[0], ct, **kw)
+    for b in range(2):
+        one = simulate(model, Q[b], QD[b], t, sets[0], ct, **kw)
+        # shared steps differ from a member's own, within the tolerance
+        assert np.abs(both.joint_positions()[:, b] - one.joint_positions()).max() < 2e-3
+    y0 = np.concatenate([Q, QD], axis=1)
+    bs = simulate_batch(model, y0, t, [sets[0]], ct, **kw)
+    np.testing.assert_allclose(bs.q, both.q, atol=1e-12)
+    assert bs.alive.all()
+
+
+def test_unknown_integrator_is_an_error(model):
+    with pytest.raises(InvalidValueError, match="integrator"):
+        simulate(model, model.neutral_q(), np.zeros(29), [0.0, 0.1], None, None,
+                 integrator="euler")
+    with pytest.raises(InvalidValueError, match="integrator"):
+        simulate_batch(model, np.zeros((1, 58)), np.array([0.0, 0.1]),
+                       [SpringParams.zero()], None, integrator="rk4")
