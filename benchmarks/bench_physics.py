@@ -23,6 +23,10 @@
    parameters and with the bundled walking model's fitted ones, against the DP5 stability
    bound (an explicit 5th-order Runge-Kutta is stable on the negative real axis only for
    ``h |lambda| <= 3.3``) and the mean accepted step of section 2.
+6. The Rosenbrock-W integrator (:mod:`core.physics.rosw`, damping implicit; the inference
+   default) against DP5 on the walk of section 2, with its contact and with the bundled walking
+   model's: wall time, steps, right-hand sides, and the largest joint and GRF deviation from a
+   DP5 1e-8 reference; the ratio DP5 / Rosenbrock-W in the same run.
 
 Timings are the minimum over repeats (the machine is shared: the load average before and after
 is printed, and thread CPU time next to wall time for the simulations).
@@ -272,6 +276,7 @@ def main(argv=None) -> None:
     print(f"   simulate, B = {B}: {wall:.2f} s wall ({wall / B * 1e3:.1f} ms per member), "
           f"{cpu:.2f} s CPU, {res.stats.n_steps} shared steps, {res.stats.n_rhs} RHS")
     stiffness_report(model, q0, qd0, sets, ct, t, results[1e-4][1])
+    rosw_report(model, q0, qd0, sets, ct, t, 2 if args.quick else 3)
     print(f"\nload average at the end {os.getloadavg()[0]:.2f} (start {load0:.2f})")
 
 
@@ -312,6 +317,39 @@ def stiffness_report(model, q0, qd0, sets, ct, t, res) -> None:
     print(f"   mean accepted step of section 2 (rtol 1e-4): {h_mean * 1e3:.2f} ms = "
           f"{h_mean / bounds[0]:.2f} x its stability bound with contact, "
           f"{h_mean / bounds[-1]:.2f} x without")
+
+
+def rosw_report(model, q0, qd0, sets, ct, t, repeat: int) -> None:
+    from core.pipeline import ROSW_TOLERANCES
+    print("\n6. Rosenbrock-W (damping implicit) against DP5, the walk of section 2")
+    params = [("section 2 contact", ct)]
+    fitted = Path(__file__).resolve().parents[1] / "sample_data/models/walking/jointmodel.json"
+    if fitted.is_file():
+        from core.jointmodel import JointModel
+        th = np.asarray(JointModel.load(fitted.parent, category="walking").theta)
+        kv, dv, dh = (float(np.median(th[:, i])) for i in (-3, -2, -1))
+        params.append(("walking model contact", ContactParams(kappa_v=kv, d_v=dv, d_h=dh)))
+    rw_tol = tuple(ROSW_TOLERANCES)
+    for name, c in params:
+        kw = dict(phase_times=[0.5])
+        ref = simulate(model, q0, qd0, t, sets, c, rtol=1e-8, atol=1e-10, **kw)
+        jr, gr = ref.joint_positions(), ref.grf()
+        walls = {}
+        print(f"   {name}:")
+        for integ, (rtol, atol) in (("dp5", (1e-4, 1e-6)), ("rosw", rw_tol),
+                                    ("rosw", (1e-4, 1e-6))):
+            wall, _, res = timed(lambda: simulate(model, q0, qd0, t, sets, c, rtol=rtol,
+                                                  atol=atol, integrator=integ, **kw), repeat)
+            walls.setdefault(integ, wall)
+            e = np.linalg.norm(res.joint_positions() - jr, axis=-1).max()
+            g = np.abs(res.grf() - gr).max()
+            st = res.stats
+            print(f"     {integ:4s} rtol {rtol:g}: {wall:6.3f} s wall, {st.n_steps} steps "
+                  f"({st.n_rejected} rejected), {st.n_rhs} RHS; joints {e * 1e3:.3f} mm, "
+                  f"GRF {g:.1f} N (peak {np.abs(gr).max():.0f} N) from the 1e-8 reference")
+        print(f"     ratio DP5 (rtol 1e-4) / Rosenbrock-W (rtol {rw_tol[0]:g}): "
+              f"{walls['dp5'] / walls['rosw']:.2f}; goal <= {GOAL_WALK_S:g} s: "
+              f"{'met' if walls['rosw'] <= GOAL_WALK_S else 'NOT met'} ({walls['rosw']:.3f} s)")
 
 
 if __name__ == "__main__":

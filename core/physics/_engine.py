@@ -725,8 +725,8 @@ def mass_matrix_ext(md: ModelData, st: State) -> np.ndarray:
     Sx, Fx = buf.Sx, buf.Fx
     st.S.reshape(NSEG * 3, B, 6).take(REAL, axis=0, out=Sx[3:])
     F39.reshape(NSEG * 3, B, 6).take(REAL, axis=0, out=Fx[3:])
-    Fx[0:3] = np.moveaxis(Ic[0, :, :, 3:], 2, 0)
-    H = np.swapaxes(Sx, 0, 1) @ np.moveaxis(Fx, 0, 2)
+    Fx[0:3] = Ic[0, :, :, 3:].transpose(2, 0, 1)
+    H = Sx.transpose(1, 0, 2) @ Fx.transpose(1, 2, 0)
     H *= AMASK
     return H
 

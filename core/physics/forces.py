@@ -154,8 +154,9 @@ class ContactParams:
         broadcast over the batch axis."""
         if out is None:
             out = np.empty(pos.shape)
-        o = np.moveaxis(out, -1, 0)
-        self.forces_soa(np.moveaxis(pos, -1, 0), np.moveaxis(vel, -1, 0), out=o)
+        # transpose views (np.moveaxis costs ~10 us a call in its argument checks)
+        o = out.transpose(2, 0, 1)
+        self.forces_soa(pos.transpose(2, 0, 1), vel.transpose(2, 0, 1), out=o)
         return out
 
     def forces_soa(self, pos: np.ndarray, vel: np.ndarray,

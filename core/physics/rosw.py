@@ -60,10 +60,23 @@ _CC = np.diag(1.0 / np.diag(_GAM)) - _GINV   # C_ij (j < i): + C_ij / h u_j
 _M = _B @ _GINV
 _ME = (_B - _BHAT) @ _GINV
 ORDER = 3
-#: Step-size controller: safety factor, largest growth per step.  (W is recomputed at every
-#: accepted step: reusing it for 2 or 3 steps, which a W-method allows, rejected more steps and
-#: saved nothing on the bench walk.)
+#: Step-size controller (an I controller, ``h *= SAFETY err^(-1/3)``): safety factor, largest
+#: growth per step.  On the benchmark walk a PI controller (Gustafsson's 0.7/3, 0.4/3) rejected
+#: fewer steps but took more right-hand sides in all (2645 against 2184), and so did safety
+#: 0.8.  W is recomputed at every accepted step: reusing it for 2 or 3 steps, which a W-method
+#: allows, rejected more steps and saved nothing.
 SAFETY, MAX_GROWTH = 0.9, 5.0
+
+
+def _combo(c: np.ndarray, U: np.ndarray, base: Optional[np.ndarray], inplace: bool = False
+           ) -> np.ndarray:
+    """``base + sum_j c_j U_j`` (a few small arrays: plain in-place sums beat tensordot's
+    ~80 us of argument handling)."""
+    out = base if inplace else (np.zeros(U.shape[1:]) if base is None else base.copy())
+    for cj, uj in zip(c, U):
+        if cj != 0.0:
+            out += cj * uj
+    return out
 
 
 def rosw34(fun: Callable[[float, np.ndarray], np.ndarray],
@@ -135,13 +148,12 @@ def rosw34(fun: Callable[[float, np.ndarray], np.ndarray],
                 if i == 0:
                     r = f0.copy()
                 else:
-                    arg = y + np.tensordot(_A[i, :i], U[:i], axes=1)
-                    r = np.asarray(fun(t + h, arg), dtype=float)
-                    r += np.tensordot(_CC[i, :i] / h, U[:i], axes=1)
+                    r = np.array(fun(t + h, _combo(_A[i, :i], U, y)), dtype=float)
+                    _combo(_CC[i, :i] / h, U, r, inplace=True)
                     st.n_rhs += 1
                 U[i] = solve(r)
-            y_new = y + np.tensordot(_M, U, axes=1)
-            err_vec = np.tensordot(_ME, U, axes=1)
+            y_new = _combo(_M, U, y)
+            err_vec = _combo(_ME, U, None)
             scale = np.maximum(np.abs(y), np.abs(y_new))
             scale *= rtol
             scale += atol
