@@ -152,12 +152,27 @@ def adapt_theta(theta_vector: np.ndarray, body: BodyModel, jm: JointModel, *,
 def _greedy_phase_simulation(body: BodyModel, thetas: List[Theta], edges: np.ndarray,
                              fps: float, rough_c: np.ndarray, clip_frames: int, *, rtol: float,
                              atol: float, max_step: float, min_step: float = MIN_STEP,
-                             refine: int = 0, memo: Optional[dict] = None,
-                             integrator: str = "dp5", should_cancel: Cancel = None
+                             refine: int = 0, integrator: str = "dp5",
+                             should_cancel: Cancel = None
                              ) -> Generator[int, None,
                                             Tuple[SimulationResult, List[int], List[float]]]:
+    """One pass of :func:`_greedy_phase_passes` (``refine`` rounds per phase); a generator
+    yielding every phase done and returning ``(simulation, chosen, scores)``; a failure is a
+    :class:`SolverError`."""
+    out = yield from _greedy_phase_passes(
+        body, thetas, edges, fps, rough_c, clip_frames, rtol=rtol, atol=atol,
+        max_step=max_step, min_step=min_step, passes=(refine,), integrator=integrator,
+        should_cancel=should_cancel)
+    return out[0]
+
+
+def _greedy_phase_passes(body: BodyModel, thetas: List[Theta], edges: np.ndarray, fps: float,
+                         rough_c: np.ndarray, clip_frames: int, *, rtol: float, atol: float,
+                         max_step: float, min_step: float = MIN_STEP,
+                         passes: Tuple[int, ...] = (0,), integrator: str = "dp5",
+                         should_cancel: Cancel = None) -> Generator[int, None, list]:
     """Phase by phase, the spring set (of ``thetas``) that keeps the motion closest to the
-    clip's NRSfM ``rough_c`` (F, 21, 3), centred per frame.
+    clip's NRSfM ``rough_c`` (F, 21, 3), centred per frame -- for several passes at once.
 
     Phase 0 simulates every candidate from its own initial state with its own contact
     parameters; the closest member's state, contact and springs are kept.  Every later phase
@@ -167,20 +182,25 @@ def _greedy_phase_simulation(body: BodyModel, thetas: List[Theta], edges: np.nda
     frames so far after one rigid alignment (:func:`core.metrics.sequence_errors`), the
     simulation's frames mapped linearly onto the clip's ``clip_frames`` frames.
 
-    ``refine`` > 0: after the choice, up to ``refine`` rounds move the kept spring set's rest
-    angles by the phase's mean offset between the rough reconstruction's joint angles (inverse
-    kinematics on ``body``) and the simulated ones, times 0.5, 1 and 1.5 (one batch from the
-    same start state); the closest of these is kept when it is closer than the set before.
-    Stiffness, damping and contact stay the candidate's.  ``memo`` (a dict shared by calls on
-    the same candidates) keeps phase 0's candidate batch, which does not depend on ``refine``.
-    Returns the
-    simulation, the chosen candidate per phase and the score after each phase (a generator:
-    yields the index of every phase done, returns that triple).
+    A pass with ``r = passes[k]`` > 0 rounds refines: after the choice, up to ``r`` rounds
+    move the kept spring set's rest angles by the phase's mean offset between the rough
+    reconstruction's joint angles (inverse kinematics on ``body``) and the simulated ones,
+    times 0.5, 1 and 1.5 (one batch from the same start state); the closest of these is kept
+    when it is closer than the set before.  Stiffness, damping and contact stay the
+    candidate's.
+
+    The passes run in lockstep: phase 0 is one batch for all (its candidates do not depend on
+    the pass), and every later phase simulates all passes' candidates in one batch (at small
+    batch sizes a right-hand side costs about the same for 6 states as for 12).  A generator:
+    yields the index of every phase done and returns one entry per pass, ``(simulation, chosen
+    candidate per phase, score after each phase)`` or the :class:`SolverError` that stopped
+    that pass.  When pass 0 fails the error is raised.
     """
     from .physics.fit_sim import simulate_batch
     from .physics.forces import ContactParams, SpringParams
     edges = np.asarray(edges, dtype=int)
     F, P, C = int(edges[-1]), len(edges) - 1, len(thetas)
+    K = len(passes)
     t_all = np.arange(F) / fps
     # the rough reconstruction at the simulation's frames (mapped linearly onto the clip's)
     clip_of = np.arange(F) * (clip_frames - 1) / max(F - 1, 1)
@@ -190,108 +210,141 @@ def _greedy_phase_simulation(body: BodyModel, thetas: List[Theta], edges: np.nda
 
     sets = [th.springs() for th in thetas]
     q_tgt = None
-    if refine > 0:
+    if max(passes) > 0:
         # the rough reconstruction's joint angles (only the internal ones are used)
         from .physics.ik import inverse_kinematics
         q_tgt = inverse_kinematics(body, ref_all, sk.JOINTS, missing="skip").q
-    q = np.empty((F, sk.N_DOF))
-    qd = np.empty((F, sk.N_DOF))
-    chosen, scores, springs_used = [], [], []
-    kept: List[np.ndarray] = []               # joint positions of the chosen phases so far
+
+    class _Pass:
+        def __init__(self, rounds: int) -> None:
+            self.rounds = rounds
+            self.q = np.empty((F, sk.N_DOF))
+            self.qd = np.empty((F, sk.N_DOF))
+            self.chosen: List[int] = []
+            self.scores: List[float] = []
+            self.springs: List[SpringParams] = []
+            self.kept: List[np.ndarray] = []          # joint positions of the chosen phases
+            self.y: Optional[np.ndarray] = None
+            self.failed: Optional[SolverError] = None
+
+    runs = [_Pass(r) for r in passes]
     contact = None
-    y = None
+    cts = [th.contact(0.0) for th in thetas]
+
+    def simulate(y0, sp, ct, frames):
+        return simulate_batch(body, y0, t_all[frames], [sp], ct, rtol=rtol, atol=atol,
+                              max_step=max_step, min_step=min_step,
+                              should_cancel=should_cancel, integrator=integrator)
+
+    def positions(bs, sp, ct, frames):
+        return SimulationResult(t=t_all[frames], q=bs.q, qd=bs.qd, model=body, springs=[sp],
+                                phase_times=np.zeros(0), contact=ct,
+                                batched=True).joint_positions()          # (n, B, 21, 3)
+
     for p in range(P):
         if should_cancel is not None and should_cancel():
             raise CancelledError("cancelled")
         a, b = int(edges[p]), int(edges[p + 1])
         last = p == P - 1
         frames = np.arange(a, b if last else b + 1)
+        live = [k for k, r in enumerate(runs) if r.failed is None]
         if p == 0:
+            groups = [live]               # one batch: the candidates do not depend on the pass
             y0 = np.stack([np.concatenate([th.q0, th.qd0]) for th in thetas])
-            cts = [th.contact(0.0) for th in thetas]
             ct = ContactParams(kappa_v=np.array([c.kappa_v for c in cts], float),
                                d_v=np.array([c.d_v for c in cts], float),
                                d_h=np.array([c.d_h for c in cts], float))
         else:
-            y0 = np.repeat(y[None], C, axis=0)
+            groups = [[k] for k in live]
+            y0 = np.concatenate([np.repeat(runs[k].y[None], C, axis=0) for k in live])
             ct = contact
-        sp = SpringParams(kappa=np.stack([s[p].kappa for s in sets]),
-                          q_rest=np.stack([s[p].q_rest for s in sets]),
-                          damping=np.stack([s[p].damping for s in sets]))
+        sp = SpringParams(kappa=np.stack([s_[p].kappa for s_ in sets] * len(groups)),
+                          q_rest=np.stack([s_[p].q_rest for s_ in sets] * len(groups)),
+                          damping=np.stack([s_[p].damping for s_ in sets] * len(groups)))
         try:
-            bs = memo.get("phase0") if (memo is not None and p == 0) else None
-            if bs is None:
-                bs = simulate_batch(body, y0, t_all[frames], [sp], ct, rtol=rtol, atol=atol,
-                                    max_step=max_step, min_step=min_step,
-                                    should_cancel=should_cancel, integrator=integrator)
-                if memo is not None and p == 0:
-                    memo["phase0"] = bs
+            bs = simulate(y0, sp, ct, frames)
         except SolverError as exc:
             raise SolverError(f"phase {p}: {exc.message}", frame=a) from None
-        if not bs.alive.any():
-            raise SolverError(f"phase {p}: every candidate diverged", frame=a)
-        part = SimulationResult(t=t_all[frames], q=bs.q, qd=bs.qd, model=body, springs=[sp],
-                                phase_times=np.zeros(0), contact=ct, batched=True)
-        pos = part.joint_positions()                              # (n, C, 21, 3)
+        pos = positions(bs, sp, ct, frames)
         n = b - a
         ref = ref_all[:a + len(frames)]
-        before_p = np.concatenate(kept) if kept else np.zeros((0,) + ref.shape[1:])
+        for g, members in enumerate(groups):
+            sl = slice(g * C, (g + 1) * C)
+            for k in members:
+                run_ = runs[k]
+                before_p = (np.concatenate(run_.kept) if run_.kept
+                            else np.zeros((0,) + ref.shape[1:]))
 
-        def score(phase_pos: np.ndarray) -> float:
-            # MPJPE (one rigid alignment) of frames 0 .. end of phase p, centred per frame
-            done = np.concatenate([before_p, phase_pos])
-            done = done - done.mean(axis=1, keepdims=True)
-            return mpjpe(rigid_align(done, ref), ref)
+                def score(phase_pos: np.ndarray, before_p=before_p) -> float:
+                    # MPJPE (one rigid alignment) of frames 0 .. end of phase p, centred
+                    done = np.concatenate([before_p, phase_pos])
+                    done = done - done.mean(axis=1, keepdims=True)
+                    return mpjpe(rigid_align(done, ref), ref)
 
-        err = np.full(C, np.inf)
-        for c in np.flatnonzero(bs.alive):
-            err[c] = score(pos[:, c])
-        c = int(np.argmin(err))
-        if p == 0:
-            contact = cts[c]
-        best = (float(err[c]), sets[c][p], bs.q[:, c], bs.qd[:, c], pos[:, c])
-        for _ in range(refine):
-            # Eq. 10 on this phase's rest angles alone, by a fixed-point step: a spring holds
-            # its joint near q_rest + (other torques) / kappa, so shifting q_rest by the mean
-            # angle offset shifts the mean angle by about as much
-            sp0 = best[1]
-            delta = np.mean(q_tgt[frames, 6:] - best[2][:, 6:], axis=0)
-            A = REFINE_STEPS.size
-            spr = SpringParams(kappa=np.repeat(sp0.kappa[None], A, 0),
-                               q_rest=sp0.q_rest[None] + REFINE_STEPS[:, None] * delta[None],
-                               damping=np.repeat(sp0.damping[None], A, 0))
-            try:
-                br = simulate_batch(body, np.repeat(y0[c][None], A, 0),
-                                    t_all[frames], [spr], contact, rtol=rtol, atol=atol,
-                                    max_step=max_step, min_step=min_step,
-                                    should_cancel=should_cancel, integrator=integrator)
-            except SolverError:
-                break
-            pr = SimulationResult(t=t_all[frames], q=br.q, qd=br.qd, model=body, springs=[spr],
-                                  phase_times=np.zeros(0), contact=contact,
-                                  batched=True).joint_positions()
-            before = best[0]
-            for m in np.flatnonzero(br.alive):
-                e = score(pr[:, m])
-                if e < best[0]:
-                    best = (float(e), SpringParams(kappa=sp0.kappa, q_rest=spr.q_rest[m],
-                                                   damping=sp0.damping),
-                            br.q[:, m], br.qd[:, m], pr[:, m])
-            if best[0] >= before:
-                break
-        chosen.append(c)
-        scores.append(best[0])
-        springs_used.append(best[1])
-        q[a:b], qd[a:b] = best[2][:n], best[3][:n]
-        y = np.concatenate([best[2][-1], best[3][-1]])
-        kept.append(best[4][:n])
+                alive = bs.alive[sl]
+                if not alive.any():
+                    run_.failed = SolverError(f"phase {p}: every candidate diverged", frame=a)
+                    continue
+                err = np.full(C, np.inf)
+                for c in np.flatnonzero(alive):
+                    err[c] = score(pos[:, g * C + c])
+                c = int(np.argmin(err))
+                if p == 0:
+                    contact = cts[c]
+                m0 = g * C + c
+                best = (float(err[c]), sets[c][p], bs.q[:, m0], bs.qd[:, m0], pos[:, m0])
+                start = y0[m0]
+                for _ in range(run_.rounds):
+                    # Eq. 10 on this phase's rest angles alone, by a fixed-point step: a spring
+                    # holds its joint near q_rest + (other torques) / kappa, so shifting q_rest
+                    # by the mean angle offset shifts the mean angle by about as much
+                    sp0 = best[1]
+                    delta = np.mean(q_tgt[frames, 6:] - best[2][:, 6:], axis=0)
+                    A = REFINE_STEPS.size
+                    spr = SpringParams(kappa=np.repeat(sp0.kappa[None], A, 0),
+                                       q_rest=sp0.q_rest[None] + REFINE_STEPS[:, None]
+                                       * delta[None],
+                                       damping=np.repeat(sp0.damping[None], A, 0))
+                    try:
+                        br = simulate(np.repeat(start[None], A, 0), spr, contact, frames)
+                    except SolverError:
+                        break
+                    pr = positions(br, spr, contact, frames)
+                    before = best[0]
+                    for m in np.flatnonzero(br.alive):
+                        e = score(pr[:, m])
+                        if e < best[0]:
+                            best = (float(e), SpringParams(kappa=sp0.kappa,
+                                                           q_rest=spr.q_rest[m],
+                                                           damping=sp0.damping),
+                                    br.q[:, m], br.qd[:, m], pr[:, m])
+                    if best[0] >= before:
+                        break
+                run_.chosen.append(c)
+                run_.scores.append(best[0])
+                run_.springs.append(best[1])
+                run_.q[a:b], run_.qd[a:b] = best[2][:n], best[3][:n]
+                run_.y = np.concatenate([best[2][-1], best[3][-1]])
+                run_.kept.append(best[4][:n])
+        if runs[0].failed is not None:
+            raise runs[0].failed
         yield p
-    bad = ~(np.isfinite(q).all(axis=1) & np.isfinite(qd).all(axis=1))
-    if bad.any():
-        raise SolverError("simulation produced NaN/inf states", frame=int(np.argmax(bad)))
-    sim = SimulationResult(t=t_all, q=q, qd=qd, model=body, springs=springs_used,
-                           phase_times=edges[1:-1] / fps, contact=contact)
-    return sim, chosen, scores
+    out: list = []
+    for run_ in runs:
+        if run_.failed is not None:
+            out.append(run_.failed)
+            continue
+        bad = ~(np.isfinite(run_.q).all(axis=1) & np.isfinite(run_.qd).all(axis=1))
+        if bad.any():
+            err_ = SolverError("simulation produced NaN/inf states", frame=int(np.argmax(bad)))
+            if run_ is runs[0]:
+                raise err_
+            out.append(err_)
+            continue
+        out.append((SimulationResult(t=t_all, q=run_.q, qd=run_.qd, model=body,
+                                     springs=run_.springs, phase_times=edges[1:-1] / fps,
+                                     contact=contact), run_.chosen, run_.scores))
+    return out
 
 
 def simulate_clip(body: BodyModel, theta: Theta, edges: np.ndarray, fps: float, *,
@@ -657,32 +710,30 @@ def run_steps(tracks: Tracks2D, model: ModelLike, *, body_height: Optional[float
         try:
             if not thetas:
                 raise SolverError("no valid Theta candidate", frame=0)
-            passes = [0] + ([int(refine)] if refine > 0 else [])
-            outcomes = []                     # (rounds, (sim, chosen, scores)) per pass run
-            memo: dict = {}
-            for k, rounds in enumerate(passes):
-                # pass 0: the candidates' own springs; pass 1: with refined rest angles.  The
-                # whole-clip score decides (a refinement that helps one phase can spoil the
-                # phases after it)
-                gen = _greedy_phase_simulation(
-                    body, thetas, edges, tracks.fps, rough_c, F, **tol, refine=rounds,
-                    memo=memo, should_cancel=should_cancel)
-                name = "refined rest angles" if rounds else "closest springs per phase"
+            passes = (0,) + ((int(refine),) if refine > 0 else ())
+            # pass 0: the candidates' own springs; pass 1: with refined rest angles, in
+            # lockstep.  The whole clip decides (a refinement that helps one phase can spoil
+            # the phases after it)
+            gen = _greedy_phase_passes(body, thetas, edges, tracks.fps, rough_c, F, **tol,
+                                       passes=passes, should_cancel=should_cancel)
+            name = ("closest springs per phase" + (", with and without refined rest angles"
+                                                   if len(passes) > 1 else ""))
+            while True:
                 try:
-                    while True:
-                        try:
-                            p = next(gen)
-                        except StopIteration as stop:
-                            outcomes.append((rounds, stop.value))
-                            break
-                        yield (step(0.55 + 0.30 * (k + (p + 1) / P) / len(passes)),
-                               f"simulation ({name}): phase {p + 1}/{P} done")
-                except SolverError as exc:
-                    if not rounds:
-                        raise       # the per-phase choice cannot run: "best" (below)
+                    p = next(gen)
+                except StopIteration as stop:
+                    results = stop.value
+                    break
+                yield (step(0.55 + 0.30 * (p + 1) / P),
+                       f"simulation ({name}): phase {p + 1}/{P} done")
+            outcomes = []                     # (rounds, (sim, chosen, scores)) per pass
+            for rounds, res_ in zip(passes, results):
+                if isinstance(res_, SolverError):
                     failures.append(SolverError(
-                        f"per-phase choice with refined rest angles: {exc.message}; kept the "
-                        "unrefined one", frame=exc.frame))
+                        f"per-phase choice with refined rest angles: {res_.message}; kept the "
+                        "unrefined one", frame=res_.frame))
+                else:
+                    outcomes.append((rounds, res_))
             # which pass: the 2D reprojection residual against the tracks (noise-free in
             # expectation), else the whole-clip NRSfM score (each pass's last phase score)
             sims = [(r, warp_simulation(v[0], F, tracks.fps) if F_sim != F else v[0], v)

@@ -323,7 +323,9 @@ def test_refined_and_unrefined_runs_the_closer_in_2d_is_kept(synthetic, own_runs
     info0 = {}
     run(tracks, jm, camera_model="weak_perspective", info=info0, theta_choice="phase", refine=0)
     assert set(info0["pass_nrsfm_mpjpe"]) == {"candidates"} and not info0["refined"]
-    assert info0["pass_nrsfm_mpjpe"]["candidates"] == pytest.approx(scores["candidates"])
+    # lockstep passes share integrator steps, so pass 0 alone differs within the tolerance
+    assert info0["pass_nrsfm_mpjpe"]["candidates"] == pytest.approx(scores["candidates"],
+                                                                    rel=1e-3)
     # no camera fits: the whole-clip NRSfM score decides
     import core.pipeline as pl
     monkeypatch.setattr(pl, "_reprojection_px", lambda sim, tr: float("nan"))
