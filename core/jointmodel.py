@@ -324,7 +324,8 @@ class JointModel:
     anthropometry : dict
         ``table``, ``contact`` layout, ``segment_mass_fractions`` (13, SEGMENTS order).
     knn : dict
-        ``n_neighbors``, ``weights``, ``local``, ``ridge`` of the regressor, ``distance_scale``
+        ``n_neighbors``, ``weights``, ``local``, ``ridge`` of the regressor, ``dct_rows``
+        (rows of ``D`` in the k-NN features, :meth:`features`; None: all), ``distance_scale``
         (median leave-one-out nearest-neighbour distance of the training set, raw units) and
         ``warn_distance`` (normalised distance above which inference warns).
     simulation : dict
@@ -409,8 +410,13 @@ class JointModel:
         object.__setattr__(self, "sequences", tuple(dict(s) for s in self.sequences))
         object.__setattr__(self, "body_mass", float(self.body_mass))
         knn = {"n_neighbors": 3, "weights": "distance", "local": "mean", "ridge": 0.1,
-               "distance_scale": 1.0, "warn_distance": 3.0}
+               "distance_scale": 1.0, "warn_distance": 3.0, "dct_rows": None}
         knn.update(self.knn)
+        rows = knn["dct_rows"]
+        if rows is not None and not (isinstance(rows, (int, np.integer)) and
+                                     1 <= int(rows) <= self.motion_model.n_bases):
+            raise InvalidValueError(f"knn dct_rows must be None or an integer in 1 .. "
+                                    f"{self.motion_model.n_bases}, got {rows!r}")
         object.__setattr__(self, "knn", knn)
         sim = {"rtol": 1e-4, "atol": 1e-6, "max_step": 0.01}
         sim.update(self.simulation)
@@ -463,15 +469,23 @@ class JointModel:
         of two feature vectors is the RMS difference of the two pose trajectories (over the
         normalised clip time, up to the constant ``sqrt(f)`` of the DCT scaling) -- a badly
         determined low-variance coefficient cannot dominate it.
+
+        ``knn["dct_rows"]`` = m (beyond the paper): only the first m rows of ``D``, the m
+        slowest trajectory (DCT) components -- m = 1 is the clip's mean pose in the base-pose
+        coefficients.  Track noise corrupts the NRSfM's faster components most, so the
+        neighbours stay put under noise (docs/evaluation.md); None: all b rows (the paper's
+        ``vec(D)``).
         """
         sig = self.motion_model.stds
+        rows = self.knn.get("dct_rows")
+        rows = self.n_bases if rows is None else int(rows)
         if weights is None:
-            return vec(self.weights * sig)
+            return vec((self.weights * sig)[:, :rows])
         w = np.asarray(weights, dtype=float)
         if w.shape != (self.n_bases, self.n_components):
             raise ShapeError(f"D must have shape ({self.n_bases}, {self.n_components}), "
                              f"got {w.shape}")
-        return vec(w * sig)[None]
+        return vec((w * sig)[:rows])[None]
 
     def joint_vectors(self) -> np.ndarray:
         """The joint-space vectors ``v_k = [vec(D_k); Theta_k]`` (N, b k + n_theta), Eq. 12

@@ -100,6 +100,34 @@ def test_regressor_matches_sklearn(synthetic):
     np.testing.assert_array_equal(reg.kneighbors(Q)[1], ref.kneighbors(Q)[1])
 
 
+def test_knn_features_on_the_first_dct_rows(synthetic, tmp_path):
+    """knn["dct_rows"] = m: the k-NN features are the first m rows of D (the slowest DCT
+    components), in vec order; the regressor, distance scale and a saved model use them."""
+    from core.train import with_distance_scale
+    jm = synthetic[0]
+    b, k = jm.n_bases, jm.n_components
+    full = jm.features()
+    for m in (1, 2):
+        jm_m = with_distance_scale(replace(jm, knn=dict(jm.knn, dct_rows=m)))
+        f = jm_m.features()
+        assert f.shape == (jm.n_sequences, m * k)
+        np.testing.assert_array_equal(f, vec(unvec(full, b, k)[:, :m]))
+        D = jm.weights[0]
+        np.testing.assert_array_equal(jm_m.features(D), f[:1])
+        assert jm_m.regressor(n_neighbors=1).kneighbors(f[:1])[1][0, 0] == 0
+        X = f
+        d = np.sqrt(((X[:, None] - X[None]) ** 2).sum(-1))
+        np.fill_diagonal(d, np.inf)
+        np.testing.assert_allclose(jm_m.knn["distance_scale"], np.median(d.min(axis=1)),
+                                   rtol=1e-12)
+        back = JointModel.load(jm_m.save(tmp_path / f"m{m}"))
+        assert back.knn["dct_rows"] == m
+        np.testing.assert_array_equal(back.features(), f)
+    for bad in (0, b + 1, 1.5, "1"):
+        with pytest.raises(InvalidValueError, match="dct_rows"):
+            replace(jm, knn=dict(jm.knn, dct_rows=bad))
+
+
 def test_save_load_round_trip(saved):
     jm, folder = saved
     assert (folder / META_FILE).is_file() and (folder / ARRAYS_FILE).is_file()
