@@ -540,6 +540,32 @@ class JointModel:
             return np.full(len(X), np.nan)
         return out
 
+    def with_distance_scale(self) -> "JointModel":
+        """This model with ``knn["distance_scale"]`` (median leave-one-out nearest-neighbour
+        distance of the training set, in :meth:`features`) and ``knn["warn_distance"]`` (1.5 x
+        the largest normalised leave-one-out distance, at least 2) set."""
+        loo = self.loo_distances()
+        fin = loo[np.isfinite(loo)]
+        if fin.size:
+            scale = float(np.median(fin))
+        else:
+            norms = np.linalg.norm(self.features(), axis=1)
+            scale = float(np.median(norms)) if np.any(norms > 0) else 1.0
+        scale = scale if scale > 0 else 1.0
+        warn = max(2.0, 1.5 * float(fin.max() / scale)) if fin.size else 3.0
+        knn = dict(self.knn)
+        knn.update(distance_scale=scale, warn_distance=warn,
+                   loo_normalised_distances=[None if not np.isfinite(x) else float(x / scale)
+                                             for x in loo])
+        return replace(self, knn=knn)
+
+    def with_knn_rows(self, rows: Optional[int]) -> "JointModel":
+        """This model with ``knn["dct_rows"] = rows`` (:meth:`features`) and its distance scale
+        recomputed for those features."""
+        if rows == self.knn.get("dct_rows"):
+            return self
+        return replace(self, knn=dict(self.knn, dct_rows=rows)).with_distance_scale()
+
     def select(self, indices: Sequence[int]) -> "JointModel":
         """A model with only the given training sequences (same motion model)."""
         idx = np.asarray(list(indices), dtype=int)

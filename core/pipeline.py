@@ -57,6 +57,7 @@ How Theta meets a new subject (documented choices the paper leaves open)
 from __future__ import annotations
 
 import time
+import warnings
 from typing import Callable, Dict, Generator, List, Optional, Tuple, Union
 
 import numpy as np
@@ -102,6 +103,11 @@ MIN_STEP = BODY_MIN_STEP
 #: reference, they keep the joints within 0.8 mm and the GRF within 7 N (of 5 kN peaks) in a
 #: third of DP5's steps.
 ROSW_TOLERANCES = (1e-3, 1e-5)
+#: ``knn_rows="auto"``: tracks whose NRSfM reprojection residual exceeds this fraction of
+#: their 2D body height count as noisy, and the k-NN uses only the first DCT row of ``D``
+#: (the mean pose; :meth:`core.jointmodel.JointModel.features`).  Noise-free projections
+#: leave 0.3-0.7 % and 10 % track noise 12-16 % (docs/evaluation.md).
+NOISY_RESIDUAL = 0.05
 #: Default integrator of the inference simulations (``run_steps(integrator=...)``).
 INTEGRATOR = "rosw"
 
@@ -415,6 +421,16 @@ def warp_simulation(sim: SimulationResult, n_frames: int, fps: float) -> Simulat
 # ----------------------------------------------------------------------------------------------
 # helpers
 # ----------------------------------------------------------------------------------------------
+def _relative_residual(rec: Reconstruction, tracks: Tracks2D) -> float:
+    """The NRSfM's RMS reprojection residual over the median 2D height (pixels) of the
+    visible joints per frame (0 when the tracks have no height)."""
+    xy = np.where(tracks.visible[..., None], tracks.xy, np.nan)
+    with np.errstate(all="ignore"), warnings.catch_warnings():
+        warnings.simplefilter("ignore", RuntimeWarning)
+        h = float(np.nanmedian(np.nanmax(xy[..., 1], axis=1) - np.nanmin(xy[..., 1], axis=1)))
+    return float(rec.residual_px) / h if np.isfinite(h) and h > 0 else 0.0
+
+
 def _reprojection_px(sim: SimulationResult, tracks: Tracks2D) -> float:
     """RMS distance (pixels) of the tracks from the simulated joints under the best
     weak-perspective camera of every frame (no smoothing; NaN when no camera fits).
@@ -489,7 +505,7 @@ def run_steps(tracks: Tracks2D, model: ModelLike, *, body_height: Optional[float
               camera_model: str = "auto", camera_smooth: float = 0.1,
               timing: str = "auto", nrsfm_options: Optional[dict] = None,
               theta_choice: str = "phase", refine: int = REFINE,
-              integrator: str = INTEGRATOR,
+              integrator: str = INTEGRATOR, knn_rows: Union[str, int, None] = "auto",
               timings: Optional[Dict[str, float]] = None, info: Optional[dict] = None,
               should_cancel: Cancel = None
               ) -> Generator[Union[Tuple[float, str], Result], None, Result]:
@@ -546,6 +562,13 @@ def run_steps(tracks: Tracks2D, model: ModelLike, *, body_height: Optional[float
         :data:`ROSW_TOLERANCES`: longer steps on the stiff contact, about 2x faster.
         ``"dp5"``: Dormand-Prince 5(4), the paper's and the training's, at the model's
         tolerances.
+    knn_rows : "auto", int or None
+        Rows of ``D`` (the slowest DCT components) in the k-NN features (beyond the paper).
+        ``"auto"`` (default): the model's setting (``knn["dct_rows"]``, all rows in the bundled
+        models, the paper's ``vec(D)``), or only the first row when the NRSfM's reprojection
+        residual exceeds :data:`NOISY_RESIDUAL` of the tracks' 2D body height (noisy tracks:
+        their fast components are mostly noise; ``info["knn_dct_rows"]``, and a warning).
+        An int or None (all rows) forces it.
     timings : dict, optional
         Filled with the wall time (``timings[stage]``) and this process's CPU time
         (``timings[stage + "_cpu"]``) of every stage (:data:`STAGES`) and ``"total"``, s.
@@ -614,14 +637,31 @@ def run_steps(tracks: Tracks2D, model: ModelLike, *, body_height: Optional[float
         n = min(jm.n_bases, D.shape[0])
         D2[:n] = D[:n]
         D = D2
-    query = jm.features(D)
-    reg = jm.regressor(n_neighbors)
+    rows = jm.knn.get("dct_rows")
+    rel = _relative_residual(rec, tracks)
+    if knn_rows == "auto":
+        if rel > NOISY_RESIDUAL:
+            rows = 1
+            warn.append(f"noisy tracks: the NRSfM reprojection residual is {100 * rel:.1f} % of "
+                        f"the body's 2D height (> {100 * NOISY_RESIDUAL:.0f} %); the k-NN "
+                        "matches the clip's mean pose only (the first DCT row of D)")
+    elif knn_rows is None or isinstance(knn_rows, (int, np.integer)):
+        rows = knn_rows
+    else:
+        raise InvalidValueError(f"knn_rows must be 'auto', an integer or None, got {knn_rows!r}")
+    jm_knn = jm.with_knn_rows(rows)
+    if info is not None:
+        info["knn_dct_rows"] = rows
+        info["relative_residual"] = rel
+    query = jm_knn.features(D)
+    reg = jm_knn.regressor(n_neighbors)
     dist, idx = reg.kneighbors(query)
     dist, idx = dist[0], idx[0]
     y = reg.predict(query)[0]
-    scale = float(jm.knn.get("distance_scale", 1.0)) or 1.0
+    scale = float(jm_knn.knn.get("distance_scale", 1.0)) or 1.0
     knn_distance = float(dist[0] / scale)
-    limit = float(jm.knn.get("warn_distance", 3.0) if warn_distance is None else warn_distance)
+    limit = float(jm_knn.knn.get("warn_distance", 3.0) if warn_distance is None
+                  else warn_distance)
     if knn_distance > limit:
         warn.append(
             f"the clip is far from the {jm.category} training set: normalised k-NN distance "

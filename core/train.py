@@ -661,20 +661,7 @@ def with_distance_scale(jm: JointModel) -> JointModel:
     """Set ``knn["distance_scale"]`` (median leave-one-out nearest-neighbour distance of the
     training set) and ``knn["warn_distance"]`` (1.5 x the largest normalised leave-one-out
     distance, at least 2)."""
-    loo = jm.loo_distances()
-    fin = loo[np.isfinite(loo)]
-    if fin.size:
-        scale = float(np.median(fin))
-    else:
-        norms = np.linalg.norm(jm.features(), axis=1)
-        scale = float(np.median(norms)) if np.any(norms > 0) else 1.0
-    scale = scale if scale > 0 else 1.0
-    warn = max(2.0, 1.5 * float(fin.max() / scale)) if fin.size else 3.0
-    knn = dict(jm.knn)
-    knn.update(distance_scale=scale, warn_distance=warn,
-               loo_normalised_distances=[None if not np.isfinite(x) else float(x / scale)
-                                         for x in loo])
-    return replace(jm, knn=knn)
+    return jm.with_distance_scale()
 
 
 def _versions() -> dict:

@@ -535,3 +535,34 @@ def test_stiffening_simulation_stops_at_the_step_floor(synthetic):
             break
     assert chosen[1] != 1
     assert np.isfinite(sim.q).all()
+
+
+def test_noisy_tracks_switch_the_knn_to_the_mean_pose(synthetic, own_runs):
+    """knn_rows="auto": a reprojection residual above NOISY_RESIDUAL of the 2D body height
+    restricts the k-NN to the first DCT row of D (with a warning); clean tracks keep every
+    row; an explicit value forces it."""
+    from core.pipeline import NOISY_RESIDUAL
+    jm, motions, _ = synthetic
+    m = motions[1]
+    clean_info = own_runs[1][2]
+    assert clean_info["knn_dct_rows"] is None
+    assert clean_info["relative_residual"] < NOISY_RESIDUAL
+    height_px = np.nanmedian(np.ptp(own_runs[1][0].xy[..., 1], axis=1))
+    noisy = _tracks(m, seed=1, noise_px=0.2 * height_px, rng=np.random.default_rng(9))[0]
+    info = {}
+    res = run(noisy, jm, camera_model="weak_perspective", info=info, theta_choice="first")
+    assert info["relative_residual"] > NOISY_RESIDUAL
+    assert info["knn_dct_rows"] == 1
+    assert any("mean pose only" in w for w in res.warnings)
+    # the neighbours are those of the first-row features
+    q = jm.with_knn_rows(1)
+    from core.nrsfm.solver import reconstruct
+    rec = reconstruct(noisy, jm.motion_model, n_bases=jm.n_bases)
+    _, idx = q.regressor().kneighbors(q.features(rec.weights))
+    assert info["neighbours"] == [int(i) for i in idx[0]]
+    forced = {}
+    run(noisy, jm, camera_model="weak_perspective", info=forced, theta_choice="first",
+        knn_rows=None)
+    assert forced["knn_dct_rows"] is None
+    with pytest.raises(InvalidValueError, match="knn_rows"):
+        run(noisy, jm, camera_model="weak_perspective", theta_choice="first", knn_rows="all")
