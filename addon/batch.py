@@ -178,6 +178,9 @@ def build_parser() -> argparse.ArgumentParser:
     ap.add_argument("--integrator", choices=("rosw", "dp5"),
                     help="integrator of the simulation: rosw (default: Rosenbrock-W, damping "
                          "implicit, about 2x faster) or dp5 (Dormand-Prince 5, the paper's)")
+    ap.add_argument("--knn-rows", default="auto", metavar="auto|all|N",
+                    help="rows of D (slowest DCT components) in the k-NN: auto (default: all, or "
+                         "the first only when the tracks are noisy), all, or a number")
     ap.add_argument("--theta-choice", choices=("phase", "best", "first"), default="phase",
                     help="phase (default): per motion phase, the k-NN regression's or a neighbour's springs, "
                          "whichever keeps the motion closest to the clip's NRSfM; best: one whole "
@@ -769,6 +772,7 @@ def run(args: argparse.Namespace) -> dict:
     extra = {} if args.refine is None else {"refine": args.refine}
     if args.integrator is not None:
         extra["integrator"] = args.integrator
+    extra["knn_rows"] = pipeline.parse_knn_rows(args.knn_rows)
     result = pipeline.run(tracks, jm, body_height=args.height, body_mass=args.mass,
                           theta_choice=args.theta_choice, progress=progress, timings=timings,
                           info=info, **extra)

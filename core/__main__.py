@@ -78,7 +78,7 @@ def _train(args: argparse.Namespace) -> int:
 def _run(args: argparse.Namespace) -> int:
     from .export import export_all
     from .io import read_tracks
-    from .pipeline import run
+    from .pipeline import parse_knn_rows, run
     tracks = read_tracks(args.tracks)
     if args.fps is not None:
         tracks = replace(tracks, fps=float(args.fps))
@@ -94,6 +94,7 @@ def _run(args: argparse.Namespace) -> int:
     extra = {} if args.refine is None else {"refine": args.refine}
     if args.integrator is not None:
         extra["integrator"] = args.integrator
+    extra["knn_rows"] = parse_knn_rows(args.knn_rows)
     result = run(tracks, args.model, progress=progress, body_height=args.height,
                  body_mass=args.mass, n_neighbors=args.neighbors, camera_model=args.camera,
                  theta_choice=args.theta_choice, timings=timings, info=info, **extra)
@@ -263,6 +264,9 @@ def main(argv: Optional[Sequence[str]] = None) -> int:
     rn.add_argument("--integrator", choices=("rosw", "dp5"),
                     help="integrator of the simulation: rosw (default: Rosenbrock-W, damping "
                          "implicit, about 2x faster) or dp5 (Dormand-Prince 5, the paper's)")
+    rn.add_argument("--knn-rows", default="auto", metavar="auto|all|N",
+                    help="rows of D (slowest DCT components) in the k-NN: auto (default: all, or "
+                         "the first only when the tracks are noisy), all, or a number")
     rn.add_argument("--theta-choice", choices=("phase", "best", "first"), default="phase",
                     help="phase (default): per motion phase, the k-NN regression's or a neighbour's springs, "
                          "whichever keeps the motion closest to the clip's NRSfM; best: one whole "

@@ -421,6 +421,19 @@ def warp_simulation(sim: SimulationResult, n_frames: int, fps: float) -> Simulat
 # ----------------------------------------------------------------------------------------------
 # helpers
 # ----------------------------------------------------------------------------------------------
+def parse_knn_rows(text: str) -> Union[str, int, None]:
+    """``run_steps(knn_rows=...)`` from a command-line word: ``auto``, ``all`` (None) or a
+    positive integer; anything else is an :class:`InvalidValueError`."""
+    if text == "auto":
+        return "auto"
+    if text == "all":
+        return None
+    if text.isdigit() and int(text) > 0:
+        return int(text)
+    raise InvalidValueError(f"--knn-rows: expected auto, all or a positive integer, got "
+                            f"{text!r}")
+
+
 def _relative_residual(rec: Reconstruction, tracks: Tracks2D) -> float:
     """The NRSfM's RMS reprojection residual over the median 2D height (pixels) of the
     visible joints per frame (0 when the tracks have no height)."""
@@ -642,9 +655,10 @@ def run_steps(tracks: Tracks2D, model: ModelLike, *, body_height: Optional[float
     if knn_rows == "auto":
         if rel > NOISY_RESIDUAL:
             rows = 1
-            warn.append(f"noisy tracks: the NRSfM reprojection residual is {100 * rel:.1f} % of "
-                        f"the body's 2D height (> {100 * NOISY_RESIDUAL:.0f} %); the k-NN "
-                        "matches the clip's mean pose only (the first DCT row of D)")
+            warn.append(f"noisy tracks (or a motion the {jm.category} model does not cover): "
+                        f"the NRSfM reprojection residual is {100 * rel:.1f} % of the body's 2D "
+                        f"height (> {100 * NOISY_RESIDUAL:.0f} %); the k-NN matches the clip's "
+                        "mean pose only (the first DCT row of D)")
     elif knn_rows is None or isinstance(knn_rows, (int, np.integer)):
         rows = knn_rows
     else:
@@ -658,10 +672,13 @@ def run_steps(tracks: Tracks2D, model: ModelLike, *, body_height: Optional[float
     dist, idx = reg.kneighbors(query)
     dist, idx = dist[0], idx[0]
     y = reg.predict(query)[0]
-    scale = float(jm_knn.knn.get("distance_scale", 1.0)) or 1.0
-    knn_distance = float(dist[0] / scale)
-    limit = float(jm_knn.knn.get("warn_distance", 3.0) if warn_distance is None
-                  else warn_distance)
+    # how far the clip lies from the training set: always in the model's own features (a
+    # residual that switched the k-NN to the mean pose may also be a motion it does not cover)
+    d_own = dist if jm_knn is jm else jm.regressor(1).kneighbors(jm.features(D))[0][0]
+    scale = float(jm.knn.get("distance_scale", 1.0)) or 1.0
+    scale_knn = float(jm_knn.knn.get("distance_scale", 1.0)) or 1.0
+    knn_distance = float(d_own[0] / scale)
+    limit = float(jm.knn.get("warn_distance", 3.0) if warn_distance is None else warn_distance)
     if knn_distance > limit:
         warn.append(
             f"the clip is far from the {jm.category} training set: normalised k-NN distance "
@@ -908,7 +925,8 @@ def run_steps(tracks: Tracks2D, model: ModelLike, *, body_height: Optional[float
     clock.total()
     if info is not None:
         info.update(neighbours=[int(i) for i in idx], neighbour_clips=names,
-                    neighbour_distances=[float(d / scale) for d in dist], theta_source=used[0],
+                    neighbour_distances=[float(d / scale_knn) for d in dist],
+                    theta_source=used[0],
                     phase_edges=[int(e) for e in used[1]], timing=used[2], scale=s_body,
                     failures=[f"{f.message} (frame {f.frame})" for f in failures])
     yield 1.0, (f"done in {tim['total']:.1f} s" + (f" ({len(warn)} warning(s))" if warn else ""))

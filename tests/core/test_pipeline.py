@@ -400,6 +400,10 @@ def test_pose2sim_balancing_warns_far_from_walking(walking, tmp_path):
                    "_summary.json", "_run.json", "_torques.png", "_grf.png", "_camera.png",
                    "_bone_lengths.png"):
         assert (out / f"{stem}{suffix}").is_file(), suffix
+    bad = tmp_path / "bad"
+    assert main(["run", str(TRACKS), "--model", "walking", "--out", str(bad), "--quiet",
+                 "--knn-rows", "some"]) == 1
+    assert not bad.exists()
 
 
 def test_heldout_cmu_walk(walking):
