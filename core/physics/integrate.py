@@ -89,6 +89,78 @@ def _combo(c: np.ndarray, K: np.ndarray, s: int, scale: float,
     return out
 
 
+def _setup(y0, t_eval, t0: float, rtol: float, atol: float,
+           stats: Optional[IntegrationStats]):
+    """Checked inputs of an integration: (y (B, n) copy, t_eval, stats, output array)."""
+    y = np.array(y0, dtype=float)
+    if y.ndim != 2:
+        raise ShapeError(f"y0 must have shape (B, n), got {y.shape}")
+    te = np.asarray(t_eval, dtype=float)
+    if te.ndim != 1 or te.size == 0:
+        raise ShapeError(f"t_eval must be a non-empty 1-D array, got shape {te.shape}")
+    if np.any(np.diff(te) < 0) or te[0] < t0 - 1e-12:
+        raise InvalidValueError("t_eval must be non-decreasing and start at or after t0")
+    if not (rtol > 0 and atol > 0):
+        raise InvalidValueError(f"rtol and atol must be positive, got {rtol}, {atol}")
+    st = stats if stats is not None else IntegrationStats()
+    return y, te, st, np.empty((te.size,) + y.shape)
+
+
+def _fill(out: np.ndarray, te: np.ndarray, i_out: int, t: float, y: np.ndarray) -> int:
+    """Write ``y`` at the output times up to ``t`` (within rounding); the next index."""
+    while i_out < te.size and te[i_out] <= t + 1e-14:
+        out[i_out] = y
+        i_out += 1
+    return i_out
+
+
+def _guard(st: IntegrationStats, max_steps: int, t: float, t_end: float, h: float,
+           min_step: float, why: str) -> None:
+    """The step-count and step-size limits, as :class:`SolverError` with ``time``."""
+    if st.n_steps + st.n_rejected >= max_steps:
+        err_ = SolverError(f"more than {max_steps} steps before t = {t_end:.6g} s "
+                           f"(stopped at t = {t:.6g} s)")
+        err_.time = t
+        raise err_
+    if h < min_step:
+        err_ = SolverError(f"step size fell below {min_step:g} s at t = {t:.6g} s ({why})")
+        err_.time = t
+        raise err_
+
+
+def _member_errors(err_vec: np.ndarray, y: np.ndarray, y_new: np.ndarray, rtol: float,
+                   atol: float) -> np.ndarray:
+    """Per-member RMS of a step's error estimate scaled by ``atol + rtol max(|y|, |y_new|)``
+    (``err_vec`` is scaled in place)."""
+    scale = np.maximum(np.abs(y), np.abs(y_new))
+    scale *= rtol
+    scale += atol
+    err_vec /= scale
+    return np.sqrt(np.einsum("bn,bn->b", err_vec, err_vec) / y.shape[1])
+
+
+def _frames_until(te: np.ndarray, i_out: int, t_new: float) -> int:
+    """One past the last output time inside the accepted step ending at ``t_new``."""
+    j = i_out
+    while j < te.size and te[j] <= t_new + 1e-12:
+        j += 1
+    return j
+
+
+def _accepted(st: IntegrationStats, h: float, t: float, y: np.ndarray, t0: float, span: float,
+              check, should_cancel, progress) -> None:
+    """Book-keeping after an accepted step: counters, divergence check, cancel, progress."""
+    st.n_steps += 1
+    st.h_min = min(st.h_min, h)
+    st.h_max = max(st.h_max, h)
+    if check is not None:
+        check(t, y)
+    if should_cancel is not None and should_cancel():
+        raise CancelledError(f"integration cancelled at t = {t:.6g} s")
+    if progress is not None and st.n_steps % 50 == 0:
+        progress(min(1.0, (t - t0) / max(span, 1e-300)), f"t = {t:.3f} s")
+
+
 def dopri5(fun: Callable[[float, np.ndarray], np.ndarray], t0: float, y0: np.ndarray,
            t_eval: np.ndarray, *, rtol: float = 1e-6, atol: float = 1e-8,
            max_step: float = np.inf, first_step: Optional[float] = None,
@@ -126,26 +198,12 @@ def dopri5(fun: Callable[[float, np.ndarray], np.ndarray], t0: float, y0: np.nda
     ndarray, shape (F, B, n)
         States at ``t_eval``.
     """
-    y = np.array(y0, dtype=float)
-    if y.ndim != 2:
-        raise ShapeError(f"y0 must have shape (B, n), got {y.shape}")
-    te = np.asarray(t_eval, dtype=float)
-    if te.ndim != 1 or te.size == 0:
-        raise ShapeError(f"t_eval must be a non-empty 1-D array, got shape {te.shape}")
-    if np.any(np.diff(te) < 0) or te[0] < t0 - 1e-12:
-        raise InvalidValueError("t_eval must be non-decreasing and start at or after t0")
-    if not (rtol > 0 and atol > 0):
-        raise InvalidValueError(f"rtol and atol must be positive, got {rtol}, {atol}")
-    st = stats if stats is not None else IntegrationStats()
-    out = np.empty((te.size,) + y.shape)
+    y, te, st, out = _setup(y0, t_eval, t0, rtol, atol, stats)
     t_end = float(te[-1])
     t = float(t0)
     k1 = fun(t, y)
     st.n_rhs += 1
-    i_out = 0
-    while i_out < te.size and te[i_out] <= t + 1e-14:
-        out[i_out] = y
-        i_out += 1
+    i_out = _fill(out, te, 0, t, y)
     if i_out == te.size:
         return out
     span = t_end - t
@@ -170,19 +228,10 @@ def dopri5(fun: Callable[[float, np.ndarray], np.ndarray], t0: float, y0: np.nda
     nonfinite, bad_member = False, 0
     expo = 0.2 - 0.75 * pi_beta
     err_old = 1e-4
-    n_per = y.shape[1]
     while t < t_end:
-        if st.n_steps + st.n_rejected >= max_steps:
-            err_ = SolverError(f"more than {max_steps} steps before t = {t_end:.6g} s "
-                               f"(stopped at t = {t:.6g} s)")
-            err_.time = t
-            raise err_
-        if h < min_step:
-            why = (f"non-finite derivatives in batch member {bad_member}" if nonfinite
-                   else f"stiff or singular dynamics; worst batch member {bad_member}")
-            err_ = SolverError(f"step size fell below {min_step:g} s at t = {t:.6g} s ({why})")
-            err_.time = t
-            raise err_
+        _guard(st, max_steps, t, t_end, h, min_step,
+               f"non-finite derivatives in batch member {bad_member}" if nonfinite
+               else f"stiff or singular dynamics; worst batch member {bad_member}")
         last = t + h >= t_end - 1e-12 * max(1.0, abs(t_end))
         if last:
             h = t_end - t
@@ -192,12 +241,7 @@ def dopri5(fun: Callable[[float, np.ndarray], np.ndarray], t0: float, y0: np.nda
         y_new = _combo(_AS[6], K, 6, h, base=y)
         K[6] = fun(t + h, y_new)
         st.n_rhs += 6
-        err_vec = _combo(_E, K, 7, h)
-        scale = np.maximum(np.abs(y), np.abs(y_new))
-        scale *= rtol
-        scale += atol
-        err_vec /= scale
-        err_m = np.sqrt(np.einsum("bn,bn->b", err_vec, err_vec) / n_per)   # per member RMS
+        err_m = _member_errors(_combo(_E, K, 7, h), y, y_new, rtol, atol)   # per member RMS
         err = float(err_m.max())
         nonfinite = not np.isfinite(err)
         if nonfinite:
@@ -207,9 +251,7 @@ def dopri5(fun: Callable[[float, np.ndarray], np.ndarray], t0: float, y0: np.nda
         if err <= 1.0:
             t_new = t + h
             # dense output for the frame times inside (t, t_new]
-            j = i_out
-            while j < te.size and te[j] <= t_new + 1e-12:
-                j += 1
+            j = _frames_until(te, i_out, t_new)
             if j > i_out:
                 theta = ((te[i_out:j] - t) / h)[:, None, None]
                 ydiff = y_new - y
@@ -221,15 +263,7 @@ def dopri5(fun: Callable[[float, np.ndarray], np.ndarray], t0: float, y0: np.nda
                 i_out = j
             y, t = y_new, (t_end if last else t_new)
             k1 = K[6].copy()
-            st.n_steps += 1
-            st.h_min = min(st.h_min, h)
-            st.h_max = max(st.h_max, h)
-            if check is not None:
-                check(t, y)
-            if should_cancel is not None and should_cancel():
-                raise CancelledError(f"integration cancelled at t = {t:.6g} s")
-            if progress is not None and st.n_steps % 50 == 0:
-                progress(min(1.0, (t - t0) / max(span, 1e-300)), f"t = {t:.3f} s")
+            _accepted(st, h, t, y, t0, span, check, should_cancel, progress)
             if err == 0:
                 factor = 10.0
             else:
@@ -247,7 +281,5 @@ def dopri5(fun: Callable[[float, np.ndarray], np.ndarray], t0: float, y0: np.nda
                 h *= 0.2
             else:
                 h *= max(0.2, 0.9 * err ** -expo)
-    while i_out < te.size:   # times equal to t_end within rounding
-        out[i_out] = y
-        i_out += 1
+    _fill(out, te, i_out, np.inf, y)   # times equal to t_end within rounding
     return out

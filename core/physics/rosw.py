@@ -35,8 +35,9 @@ from typing import Callable, Optional
 
 import numpy as np
 
-from ..errors import CancelledError, InvalidValueError, ShapeError, SolverError
-from .integrate import IntegrationStats, _rms
+from ..errors import SolverError
+from .integrate import (IntegrationStats, _accepted, _fill, _frames_until, _guard,
+                        _member_errors, _setup)
 
 # ROS34PW2 (Rang & Angermann, BIT 45, 2005): alpha (a), gamma (g, lower, diagonal GAMMA), b, b^
 GAMMA = 4.3586652150845900e-01
@@ -95,47 +96,24 @@ def rosw34(fun: Callable[[float, np.ndarray], np.ndarray],
     docstring); the other arguments and the return value are those of
     :func:`core.physics.integrate.dopri5`.
     """
-    y = np.array(y0, dtype=float)
-    if y.ndim != 2:
-        raise ShapeError(f"y0 must have shape (B, n), got {y.shape}")
-    te = np.asarray(t_eval, dtype=float)
-    if te.ndim != 1 or te.size == 0:
-        raise ShapeError(f"t_eval must be a non-empty 1-D array, got shape {te.shape}")
-    if np.any(np.diff(te) < 0) or te[0] < t0 - 1e-12:
-        raise InvalidValueError("t_eval must be non-decreasing and start at or after t0")
-    if not (rtol > 0 and atol > 0):
-        raise InvalidValueError(f"rtol and atol must be positive, got {rtol}, {atol}")
-    st = stats if stats is not None else IntegrationStats()
-    out = np.empty((te.size,) + y.shape)
+    y, te, st, out = _setup(y0, t_eval, t0, rtol, atol, stats)
     t_end = float(te[-1])
     t = float(t0)
     f0 = np.asarray(fun(t, y), dtype=float)
     st.n_rhs += 1
-    i_out = 0
-    while i_out < te.size and te[i_out] <= t + 1e-14:
-        out[i_out] = y
-        i_out += 1
+    i_out = _fill(out, te, 0, t, y)
     if i_out == te.size:
         return out
     span = t_end - t
     h = min(1e-3 if first_step is None else float(first_step), span, max_step)
     h = max(h, min_step)
-    n_per = y.shape[1]
     U = np.empty((4,) + y.shape)
     rejected_last = False
     bad_member = 0
     lin_y = None
     while t < t_end:
-        if st.n_steps + st.n_rejected >= max_steps:
-            err_ = SolverError(f"more than {max_steps} steps before t = {t_end:.6g} s "
-                               f"(stopped at t = {t:.6g} s)")
-            err_.time = t
-            raise err_
-        if h < min_step:
-            err_ = SolverError(f"step size fell below {min_step:g} s at t = {t:.6g} s (stiff or "
-                               f"singular dynamics; worst batch member {bad_member})")
-            err_.time = t
-            raise err_
+        _guard(st, max_steps, t, t_end, h, min_step,
+               f"stiff or singular dynamics; worst batch member {bad_member}")
         last = t + h >= t_end - 1e-12 * max(1.0, abs(t_end))
         if last:
             h = t_end - t
@@ -153,20 +131,13 @@ def rosw34(fun: Callable[[float, np.ndarray], np.ndarray],
                     st.n_rhs += 1
                 U[i] = solve(r)
             y_new = _combo(_M, U, y)
-            err_vec = _combo(_ME, U, None)
-            scale = np.maximum(np.abs(y), np.abs(y_new))
-            scale *= rtol
-            scale += atol
-            err_vec /= scale
-            err_m = np.sqrt(np.einsum("bn,bn->b", err_vec, err_vec) / n_per)
+            err_m = _member_errors(_combo(_ME, U, None), y, y_new, rtol, atol)
         err = float(err_m.max()) if np.all(np.isfinite(err_m)) else np.inf
         if err <= 1.0:
             f1 = np.asarray(fun(t + h, y_new), dtype=float)
             st.n_rhs += 1
             t_new = t + h
-            j = i_out
-            while j < te.size and te[j] <= t_new + 1e-12:
-                j += 1
+            j = _frames_until(te, i_out, t_new)
             if j > i_out:
                 # cubic Hermite from (y, f0) and (y_new, f1)
                 th = ((te[i_out:j] - t) / h)[:, None, None]
@@ -176,15 +147,7 @@ def rosw34(fun: Callable[[float, np.ndarray], np.ndarray],
                 i_out = j
             y, f0, t = y_new, f1, (t_end if last else t_new)
             lin_y = None
-            st.n_steps += 1
-            st.h_min = min(st.h_min, h)
-            st.h_max = max(st.h_max, h)
-            if check is not None:
-                check(t, y)
-            if should_cancel is not None and should_cancel():
-                raise CancelledError(f"integration cancelled at t = {t:.6g} s")
-            if progress is not None and st.n_steps % 50 == 0:
-                progress(min(1.0, (t - t0) / max(span, 1e-300)), f"t = {t:.3f} s")
+            _accepted(st, h, t, y, t0, span, check, should_cancel, progress)
             factor = MAX_GROWTH if err == 0 else min(MAX_GROWTH, max(
                 0.2, SAFETY * err ** (-1.0 / ORDER)))
             if rejected_last:
@@ -197,9 +160,7 @@ def rosw34(fun: Callable[[float, np.ndarray], np.ndarray],
             fin = np.isfinite(err_m)
             bad_member = int(np.argmin(fin)) if not fin.all() else int(np.argmax(err_m))
             h *= 0.2 if not np.isfinite(err) else max(0.2, SAFETY * err ** (-1.0 / ORDER))
-    while i_out < te.size:
-        out[i_out] = y
-        i_out += 1
+    _fill(out, te, i_out, np.inf, y)   # times equal to t_end within rounding
     return out
 
 
