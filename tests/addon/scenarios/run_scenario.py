@@ -506,9 +506,9 @@ def main_mode() -> None:
         raise errors_mod.SolverError("injected divergence", frame=3)
         yield  # a generator, like the real one
 
-    original_greedy = pipeline._greedy_phase_simulation
+    original_greedy = pipeline._greedy_phase_passes
     pipeline.simulate_clip = diverging
-    pipeline._greedy_phase_simulation = diverging      # the default per-phase choice too
+    pipeline._greedy_phase_passes = diverging          # the default per-phase choice too
     try:
         result["failure_execute"] = run_error("failure:execute", dict(tracks_path=tracks))
         before = snapshot()
@@ -518,7 +518,7 @@ def main_mode() -> None:
         result["failure_modal"] = entry
     finally:
         pipeline.simulate_clip = original
-        pipeline._greedy_phase_simulation = original_greedy
+        pipeline._greedy_phase_passes = original_greedy
 
     step("theta_choice")
     pg = bpy.context.scene.monokinetics
