@@ -291,19 +291,27 @@ def rhs_eigenvalues(model, springs, contact, y, eps=1e-6):
     return w[np.argsort(-np.abs(w))]
 
 
+def walking_model_contact():
+    """The bundled walking model's contact parameters (median over its Thetas, whose last
+    entries are kappa_v, d_v, d_h), or None when the model is not there."""
+    fitted = Path(__file__).resolve().parents[1] / "sample_data/models/walking/jointmodel.json"
+    if not fitted.is_file():
+        return None
+    from core.jointmodel import JointModel
+    th = np.asarray(JointModel.load(fitted.parent, category="walking").theta)
+    kv, dv, dh = (float(np.median(th[:, i])) for i in (-3, -2, -1))
+    return ContactParams(kappa_v=kv, d_v=dv, d_h=dh)
+
+
 def stiffness_report(model, q0, qd0, sets, ct, t, res) -> None:
     print("\n5. stiffness: largest |eigenvalue| of the RHS Jacobian at states in contact, 1/s")
     frames = [i for i in (10, 30, 50, 70, 90) if i < len(res.q)]
     h_mean = (t[-1] - t[0]) / max(res.stats.n_steps, 1)
     params = [("section 2 contact", ct)]
-    fitted = Path(__file__).resolve().parents[1] / "sample_data/models/walking/jointmodel.json"
-    if fitted.is_file():
-        from core.jointmodel import JointModel
-        jm = JointModel.load(fitted.parent, category="walking")
-        th = np.asarray(jm.theta)                       # ... kappa_v, d_v, d_h last
-        kv, dv, dh = (float(np.median(th[:, i])) for i in (-3, -2, -1))
-        params.append((f"walking model median (kappa_v {kv:.3g}, d_v {dv:.3g}, d_h {dh:.3g})",
-                       ContactParams(kappa_v=kv, d_v=dv, d_h=dh)))
+    wm = walking_model_contact()
+    if wm is not None:
+        params.append((f"walking model median (kappa_v {wm.kappa_v:.3g}, d_v {wm.d_v:.3g}, "
+                       f"d_h {wm.d_h:.3g})", wm))
     bounds = []
     for name, c in params + [("no contact", None)]:
         lam = []
@@ -323,12 +331,9 @@ def rosw_report(model, q0, qd0, sets, ct, t, repeat: int) -> None:
     from core.pipeline import ROSW_TOLERANCES
     print("\n6. Rosenbrock-W (damping implicit) against DP5, the walk of section 2")
     params = [("section 2 contact", ct)]
-    fitted = Path(__file__).resolve().parents[1] / "sample_data/models/walking/jointmodel.json"
-    if fitted.is_file():
-        from core.jointmodel import JointModel
-        th = np.asarray(JointModel.load(fitted.parent, category="walking").theta)
-        kv, dv, dh = (float(np.median(th[:, i])) for i in (-3, -2, -1))
-        params.append(("walking model contact", ContactParams(kappa_v=kv, d_v=dv, d_h=dh)))
+    wm = walking_model_contact()
+    if wm is not None:
+        params.append(("walking model contact", wm))
     rw_tol = tuple(ROSW_TOLERANCES)
     for name, c in params:
         kw = dict(phase_times=[0.5])

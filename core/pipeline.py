@@ -47,9 +47,9 @@ How Theta meets a new subject (documented choices the paper leaves open)
   (:func:`_greedy_phase_simulation`); the run with and the run without that refinement are
   compared over the whole clip by their 2D reprojection residual against the tracks (per-frame
   weak-perspective cameras), and the closer is kept.
-* **Integrator** (``integrator``): Dormand-Prince 5(4) as in the paper (default), or a
-  Rosenbrock-W method with the contact and joint damping implicit
-  (:mod:`core.physics.rosw`; beyond the paper), which takes longer steps on the stiff contact.
+* **Integrator** (``integrator``): a Rosenbrock-W method with the contact and joint damping
+  implicit (:mod:`core.physics.rosw`; beyond the paper; the default), which takes longer steps
+  on the stiff contact, or Dormand-Prince 5(4) as in the paper and the training.
 * **Divergence**: when the simulation of the regressed Theta diverges, each neighbour's own
   Theta is tried in order of distance (a warning says so); when all diverge a
   :class:`~core.errors.SolverError` names the frame where the first attempt failed.
@@ -206,7 +206,6 @@ def _greedy_phase_passes(body: BodyModel, thetas: List[Theta], edges: np.ndarray
     from .physics.forces import ContactParams, SpringParams
     edges = np.asarray(edges, dtype=int)
     F, P, C = int(edges[-1]), len(edges) - 1, len(thetas)
-    K = len(passes)
     t_all = np.arange(F) / fps
     # the rough reconstruction at the simulation's frames (mapped linearly onto the clip's)
     clip_of = np.arange(F) * (clip_frames - 1) / max(F - 1, 1)
@@ -674,10 +673,11 @@ def run_steps(tracks: Tracks2D, model: ModelLike, *, body_height: Optional[float
     y = reg.predict(query)[0]
     # how far the clip lies from the training set: always in the model's own features (a
     # residual that switched the k-NN to the mean pose may also be a motion it does not cover)
-    d_own = dist if jm_knn is jm else jm.regressor(1).kneighbors(jm.features(D))[0][0]
+    d_own = (dist[0] if jm_knn is jm else
+             float(np.linalg.norm(jm.features() - jm.features(D), axis=1).min()))
     scale = float(jm.knn.get("distance_scale", 1.0)) or 1.0
     scale_knn = float(jm_knn.knn.get("distance_scale", 1.0)) or 1.0
-    knn_distance = float(d_own[0] / scale)
+    knn_distance = float(d_own / scale)
     limit = float(jm.knn.get("warn_distance", 3.0) if warn_distance is None else warn_distance)
     if knn_distance > limit:
         warn.append(

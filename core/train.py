@@ -654,13 +654,6 @@ def assemble(sequences: Sequence[TrainingSequence], fits: Sequence[SequenceFit],
              "local": settings.knn_local, "ridge": settings.knn_ridge},
         simulation={"rtol": settings.rtol, "atol": settings.atol, "max_step": settings.max_step},
         training=dict(training or {}))
-    return with_distance_scale(jm)
-
-
-def with_distance_scale(jm: JointModel) -> JointModel:
-    """Set ``knn["distance_scale"]`` (median leave-one-out nearest-neighbour distance of the
-    training set) and ``knn["warn_distance"]`` (1.5 x the largest normalised leave-one-out
-    distance, at least 2)."""
     return jm.with_distance_scale()
 
 
@@ -855,5 +848,5 @@ def leave_out(jm: JointModel, clips: Sequence[Tuple[str, str, Motion3D, dict]],
         W.append(sequence_weights(mm, motion))
     training = dict(sub.training)
     training["left_out"] = sorted(drop)
-    return with_distance_scale(replace(sub, motion_model=mm, weights=np.array(W),
-                                       training=training))
+    return replace(sub, motion_model=mm, weights=np.array(W),
+                   training=training).with_distance_scale()

@@ -771,14 +771,21 @@ def cholesky_solve(aug: np.ndarray, b: np.ndarray) -> np.ndarray:
     matrix (c huge, only there to keep it positive definite) holds ``L^-T`` in its lower-left
     block, so ``M^-1 b = L^-T (L^-T)^T b`` needs no triangular solve.
     """
+    X = inverse_factor(aug)                                          # L^-T
+    return (X @ (b[:, None, :] @ X)[:, 0, :, None])[..., 0]
+
+
+def inverse_factor(aug: np.ndarray, what: str = "mass matrix") -> np.ndarray:
+    """``L^-T`` (B, n, n) of ``M = L L^T`` from the augmented matrix ``[[M, I], [I, c I]]``
+    (B, 2n, 2n) (see :func:`cholesky_solve`): ``M^-1 b = X X^T b``.  A matrix that is not
+    positive definite is a :class:`SolverError` naming ``what``."""
     n = aug.shape[-1] // 2
     try:
         L = np.linalg.cholesky(aug)
     except np.linalg.LinAlgError:
         from ..errors import SolverError
-        raise SolverError("mass matrix is not positive definite (degenerate model)") from None
-    X = L[:, n:, :n]                                                 # L^-T
-    return (X @ (b[:, None, :] @ X)[:, 0, :, None])[..., 0]
+        raise SolverError(f"{what} is not positive definite (degenerate model)") from None
+    return L[:, n:, :n]
 
 
 def spd_solve(M: np.ndarray, b: np.ndarray) -> np.ndarray:

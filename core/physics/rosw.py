@@ -35,9 +35,12 @@ from typing import Callable, Optional
 
 import numpy as np
 
-from ..errors import SolverError
+from ._engine import _AUG, inverse_factor
+from .dynamics import Workspace
+from .forces import sigmoid
 from .integrate import (IntegrationStats, _accepted, _fill, _frames_until, _guard,
                         _member_errors, _setup)
+from .model import TOPOLOGY
 
 # ROS34PW2 (Rang & Angermann, BIT 45, 2005): alpha (a), gamma (g, lower, diagonal GAMMA), b, b^
 GAMMA = 4.3586652150845900e-01
@@ -171,19 +174,13 @@ class _BodyFactor:
         self.M, self.K, self.n = M, K, n
 
     def factor(self, hg: float) -> Callable[[np.ndarray], np.ndarray]:
-        from ._engine import _AUG
         n = self.n
         aug = np.empty((self.M.shape[0],) + _AUG.shape)
         aug[:] = _AUG
         np.multiply(self.K, hg, out=aug[:, :n, :n])
         aug[:, :n, :n] += self.M
-        try:
-            # [[A, I], [I, c I]] = L L^T holds A^-T's factor L_A^-T in L's lower-left block
-            # (as core.physics._engine.cholesky_solve: no LU, which OpenBLAS multi-threads)
-            X = np.linalg.cholesky(aug)[:, n:, :n]
-        except np.linalg.LinAlgError:
-            raise SolverError("M + h gamma K is not positive definite (degenerate model)") \
-                from None
+        # factored once per step size for the 4 stages (no LU, which OpenBLAS multi-threads)
+        X = inverse_factor(aug, "M + h gamma K")
         XT = np.swapaxes(X, -1, -2)
         MX = hg * self.M
 
@@ -206,16 +203,12 @@ class BodyDamping:
     """
 
     def __init__(self, model, springs, contact) -> None:
-        from .dynamics import Workspace
-        from .model import TOPOLOGY
-        self.model = model
         self.contact = contact
         self.ws = Workspace(model)
         self.n = model.n_dof
-        self.cseg = np.asarray(model.contact_segment)
-        top = TOPOLOGY
+        cseg = np.asarray(model.contact_segment)
         # mask[p, k]: DOF k moves contact point p (its segment or an ancestor's)
-        self.mask = top.anc_seg[self.cseg][:, top.dof_segment].astype(float)
+        self.mask = TOPOLOGY.anc_seg[cseg][:, TOPOLOGY.dof_segment].astype(float)
         d = np.asarray(springs.damping, dtype=float)
         self.damping = d if d.ndim == 2 else d[None]
 
@@ -244,7 +237,6 @@ class BodyDamping:
         K[:, idx, idx] = self.damping
         c = self.contact
         if c is not None:
-            from .forces import sigmoid
             J, pos = self.point_jacobians(q, update=False)
             P = pos.shape[1]
             Jf = J.reshape(B, 3 * P, n)

@@ -103,12 +103,11 @@ def test_regressor_matches_sklearn(synthetic):
 def test_knn_features_on_the_first_dct_rows(synthetic, tmp_path):
     """knn["dct_rows"] = m: the k-NN features are the first m rows of D (the slowest DCT
     components), in vec order; the regressor, distance scale and a saved model use them."""
-    from core.train import with_distance_scale
     jm = synthetic[0]
     b, k = jm.n_bases, jm.n_components
     full = jm.features()
     for m in (1, 2):
-        jm_m = with_distance_scale(replace(jm, knn=dict(jm.knn, dct_rows=m)))
+        jm_m = replace(jm, knn=dict(jm.knn, dct_rows=m)).with_distance_scale()
         f = jm_m.features()
         assert f.shape == (jm.n_sequences, m * k)
         np.testing.assert_array_equal(f, vec(unvec(full, b, k)[:, :m]))
