@@ -891,6 +891,7 @@ class RHS:
         self.contact = contact
         self.last_y: Optional[np.ndarray] = None
         self.last = None
+        self.last_aug: Optional[np.ndarray] = None    # the last CRBA's augmented matrix
         self._b = _batch
         self.bd = _batch.batch_data(self.md)
         self.bsprings = _batch.Springs(self.springs)
@@ -908,10 +909,11 @@ class RHS:
             out[0, :NDOF] = y[0, NDOF:]
             out[0, NDOF:] = self.single(y[0], self.springs, self.contact)
             self.last_y, self.last = y, self.single
+            self.last_aug = self.single.aug
             return out
         if y.shape[0] >= BATCH_MIN:
             qdd, st = self._b.rhs(self.bd, self.bsprings, self.contact, y, self.pool)
-            self.last_y, self.last = y, st
+            self.last_y, self.last, self.last_aug = y, st, None
             out = np.empty(y.shape)
             out[:, :NDOF] = y[:, NDOF:]
             out[:, NDOF:] = qdd.T
@@ -923,13 +925,38 @@ class RHS:
         tau = self.springs.torques(st)
         if st.B >= ABA_MIN_BATCH:
             qdd = aba(md, st, tau, f_ext, f_seg=f_seg)
+            aug = None
         else:
             qdd = crba(md, st, tau, f_ext, f_seg=f_seg)
-        self.last_y, self.last = y, st
+            aug = st.buf.aug
+        self.last_y, self.last, self.last_aug = y, st, aug
         out = np.empty(y.shape)
         out[:, :NDOF] = y[:, NDOF:]
         out[:, NDOF:] = qdd
         return out
+
+    def linearisation(self, y: np.ndarray):
+        """``(M, S, cpos)`` of the last evaluation when it was at ``y`` itself (the same
+        array) and went through the mass matrix (the single-state path and the composite-
+        rigid-body path of batches below :data:`ABA_MIN_BATCH`), else None: the mass matrix
+        (B, 29, 29), the world-frame motion subspaces (B, 29, 6) (angular, linear at the
+        origin) and the contact points (B, P, 3), all copies in DOF order.  Lets a
+        linearisation at an accepted state (:class:`core.physics.rosw.BodyDamping`) skip the
+        kinematics and the mass matrix the right-hand side has just computed."""
+        if y is not self.last_y or self.last_aug is None:
+            return None
+        st, B = self.last, y.shape[0]
+        M = self.last_aug[..., :NDOF, :NDOF].reshape(B, NDOF, NDOF)[:, EXT_OF_DOF][:, :,
+                                                                             EXT_OF_DOF]
+        S = np.zeros((B, NDOF, 6))
+        if isinstance(st, State):
+            S[:, 3:] = np.swapaxes(st.S.reshape(NSEG * 3, B, 6)[REAL], 0, 1)
+            cpos = np.swapaxes(st.cpos, 0, 1).copy()
+        else:                                   # the single-state path
+            S[0, 3:] = st.S39[REAL]
+            cpos = st.last[3][None].copy()
+        S[:, 0:3, 3:] = np.eye(3)               # root translation
+        return M, S[:, EXT_OF_DOF], cpos
 
     def energy(self, y: np.ndarray) -> np.ndarray:
         """Kinetic + gravitational + spring energy (B,) of states ``y`` (B, 58)."""

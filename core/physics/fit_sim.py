@@ -81,6 +81,7 @@ def _rhs(model: BodyModel, springs: SpringParams, contact: Optional[ContactParam
         out[dead] = 0.0
         return out
 
+    rhs.engine = core_rhs           # for the Rosenbrock-W linearisation (integrate_phase)
     return rhs
 
 

@@ -202,8 +202,10 @@ class BodyDamping:
     or per member), ``contact`` a :class:`core.physics.forces.ContactParams` or None.
     """
 
-    def __init__(self, model, springs, contact) -> None:
+    def __init__(self, model, springs, contact, source=None) -> None:
         self.contact = contact
+        # the right-hand side (core.physics._engine.RHS) whose last evaluation may be reused
+        self.source = source
         self.ws = Workspace(model)
         self.n = model.n_dof
         cseg = np.asarray(model.contact_segment)
@@ -225,19 +227,37 @@ class BodyDamping:
         J *= self.mask[None, :, :, None]
         return np.swapaxes(J, -1, -2), pos
 
+    def _reused(self, y: np.ndarray):
+        """(M, J, pos) from the source's evaluation at ``y``, or None."""
+        got = self.source.linearisation(y) if self.source is not None else None
+        if got is None:
+            return None
+        M, S, pos = got
+        # v_p = v_O + omega x p per DOF column (S = [omega, v_O]), DOFs above p's segment only
+        J = np.cross(S[:, None, :, :3], pos[:, :, None]) + S[:, None, :, 3:]   # (B, P, 29, 3)
+        J *= self.mask[None, :, :, None]
+        return M, np.swapaxes(J, -1, -2), pos
+
     def __call__(self, y: np.ndarray) -> _BodyFactor:
         n = self.n
-        y = np.where(np.isfinite(y), y, 0.0)
-        q, qd = y[:, :n], y[:, n:]
         B = y.shape[0]
-        self.ws.update(q, qd, checked=False)
-        M = self.ws.mass_matrix()
+        finite = bool(np.isfinite(y).all())
+        got = self._reused(y) if finite else None
+        if not finite:
+            y = np.where(np.isfinite(y), y, 0.0)
+        q, qd = y[:, :n], y[:, n:]
+        if got is None:
+            self.ws.update(q, qd, checked=False)
+            M = self.ws.mass_matrix()
+        else:
+            M, J, pos = got
         K = np.zeros((B, n, n))
         idx = np.arange(6, n)
         K[:, idx, idx] = self.damping
         c = self.contact
         if c is not None:
-            J, pos = self.point_jacobians(q, update=False)
+            if got is None:
+                J, pos = self.point_jacobians(q, update=False)
             P = pos.shape[1]
             Jf = J.reshape(B, 3 * P, n)
             vel = (Jf @ qd[:, :, None]).reshape(B, P, 3)

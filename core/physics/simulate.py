@@ -55,7 +55,11 @@ def integrate_phase(integrator: str, rhs, model: BodyModel, springs: SpringParam
     if check_integrator(integrator) == "dp5":
         return dopri5(rhs, t0, y, times, **kw)
     from .rosw import BodyDamping, rosw34
-    return rosw34(rhs, BodyDamping(model, springs, contact), t0, y, times, **kw)
+    # the linearisation reuses the kinematics and mass matrix of the right-hand side's
+    # evaluation at the same state (``rhs.engine``: the engine RHS behind a wrapper)
+    source = getattr(rhs, "engine", rhs)
+    source = source if hasattr(source, "linearisation") else None
+    return rosw34(rhs, BodyDamping(model, springs, contact, source=source), t0, y, times, **kw)
 
 
 def _state_rhs(model: BodyModel, springs: SpringParams, contact: Optional[ContactParams],

@@ -166,3 +166,27 @@ def test_unknown_integrator_is_an_error(model):
     with pytest.raises(InvalidValueError, match="integrator"):
         simulate_batch(model, np.zeros((1, 58)), np.array([0.0, 0.1]),
                        [SpringParams.zero()], None, integrator="rk4")
+
+
+@pytest.mark.parametrize("B", [1, 4, BATCH_MIN + 1])
+def test_linearisation_reuses_the_rhs_evaluation_at_the_same_state(model, B):
+    # the damping linearisation from the right-hand side's kinematics and mass matrix equals
+    # the one computed afresh (single-state and composite-rigid-body paths); at the ABA batch
+    # sizes, and at any other state, there is nothing to reuse
+    from core.physics.simulate import _state_rhs
+    rng = np.random.default_rng(B)
+    q = model.neutral_q() + rng.normal(0, 0.3, (B, 29))
+    q[:, 2] -= np.stack([_contacts(model, qi)[:, 2].min() for qi in q]) + 2e-3
+    y = np.concatenate([q, rng.normal(0, 1.0, (B, 29))], axis=1)
+    springs = SpringParams(kappa=np.full((B, 23), 200.0), q_rest=np.zeros((B, 23)),
+                           damping=rng.uniform(1.0, 5.0, (B, 23)))
+    contact = ContactParams(kappa_v=5e4, d_v=500.0, d_h=2000.0)
+    rhs = _state_rhs(model, springs, contact)
+    rhs(0.0, y)
+    assert (rhs.linearisation(y) is not None) == (B < BATCH_MIN)
+    assert rhs.linearisation(y.copy()) is None
+    fresh = BodyDamping(model, springs, contact)(y)
+    reused = BodyDamping(model, springs, contact, source=rhs)(y)
+    np.testing.assert_allclose(reused.M, fresh.M, rtol=1e-12, atol=1e-12)
+    np.testing.assert_allclose(reused.K, fresh.K, rtol=1e-12, atol=1e-9)
+    assert np.abs(fresh.K).max() > 100.0                    # the contact terms are there
