@@ -197,7 +197,9 @@ def _greedy_phase_passes(body: BodyModel, thetas: List[Theta], edges: np.ndarray
 
     The passes run in lockstep: phase 0 is one batch for all (its candidates do not depend on
     the pass), and every later phase simulates all passes' candidates in one batch (at small
-    batch sizes a right-hand side costs about the same for 6 states as for 12).  A generator:
+    batch sizes a right-hand side costs about the same for 6 states as for 12); passes that
+    have kept the same state so far (no refinement accepted yet) share their candidates' runs.
+    A generator:
     yields the index of every phase done and returns one entry per pass, ``(simulation, chosen
     candidate per phase, score after each phase)`` or the :class:`SolverError` that stopped
     that pass.  When pass 0 fails the error is raised.
@@ -239,7 +241,8 @@ def _greedy_phase_passes(body: BodyModel, thetas: List[Theta], edges: np.ndarray
     def simulate(y0, sp, ct, frames):
         return simulate_batch(body, y0, t_all[frames], [sp], ct, rtol=rtol, atol=atol,
                               max_step=max_step, min_step=min_step,
-                              should_cancel=should_cancel, integrator=integrator)
+                              should_cancel=should_cancel, integrator=integrator,
+                              park_stragglers=True)
 
     def positions(bs, sp, ct, frames):
         return SimulationResult(t=t_all[frames], q=bs.q, qd=bs.qd, model=body, springs=[sp],
@@ -260,8 +263,16 @@ def _greedy_phase_passes(body: BodyModel, thetas: List[Theta], edges: np.ndarray
                                d_v=np.array([c.d_v for c in cts], float),
                                d_h=np.array([c.d_h for c in cts], float))
         else:
-            groups = [[k] for k in live]
-            y0 = np.concatenate([np.repeat(runs[k].y[None], C, axis=0) for k in live])
+            # passes that have kept the same state so far share one set of candidate runs
+            groups = []
+            for k in live:
+                for g_ in groups:
+                    if np.array_equal(runs[g_[0]].y, runs[k].y):
+                        g_.append(k)
+                        break
+                else:
+                    groups.append([k])
+            y0 = np.concatenate([np.repeat(runs[g_[0]].y[None], C, axis=0) for g_ in groups])
             ct = contact
         sp = SpringParams(kappa=np.stack([s_[p].kappa for s_ in sets] * len(groups)),
                           q_rest=np.stack([s_[p].q_rest for s_ in sets] * len(groups)),

@@ -85,6 +85,77 @@ def _rhs(model: BodyModel, springs: SpringParams, contact: Optional[ContactParam
     return rhs
 
 
+#: A member is parked (see :func:`simulate_batch`) when its error norm exceeds PARK_RATIO
+#: times every other live member's on PARK_STEPS accepted steps in a row: the others could
+#: then take steps about PARK_RATIO^(1/order) times longer (2x for Rosenbrock-W's order 3).
+PARK_RATIO = 8.0
+PARK_STEPS = 20
+
+
+class _Parker:
+    """The integrator's ``monitor``: parks (freezes, by the shared ``dead`` mask) a member
+    that alone limits the step size, and remembers where: ``parked[m] = (t, y_m)``."""
+
+    def __init__(self, dead: np.ndarray) -> None:
+        self.dead = dead
+        self.parked: dict = {}
+        self.streak = np.zeros(dead.size, int)
+
+    def __call__(self, t: float, y: np.ndarray, err_m: np.ndarray):
+        live = ~self.dead
+        if live.sum() < 2:
+            return None
+        e = np.where(live & np.isfinite(err_m), err_m, -np.inf)
+        m = int(np.argmax(e))
+        second = float(np.max(np.delete(e, m)))
+        hit = np.isfinite(e[m]) and e[m] > PARK_RATIO * max(second, 1e-300)
+        keep = self.streak[m] + 1 if hit else 0
+        self.streak[:] = 0
+        self.streak[m] = keep
+        if keep < PARK_STEPS:
+            return None
+        self.parked[m] = (float(t), y[m].copy())
+        self.dead[m] = True
+        self.streak[m] = 0
+        return [m]
+
+
+def _rows(value, idx: np.ndarray, ndim: int):
+    """Members ``idx`` of a per-member parameter (``ndim`` dimensions when it is per member:
+    2 for spring arrays (B, 23), 1 for contact values (B,)), else the shared value."""
+    a = np.asarray(value, dtype=float)
+    if a.ndim != ndim:
+        return value
+    return a[idx[0]] if idx.size == 1 else a[idx]
+
+
+def _unpark(parker: _Parker, Y: np.ndarray, times: np.ndarray, model: BodyModel,
+            sp: SpringParams, contact: Optional[ContactParams], dead: np.ndarray,
+            died_at: np.ndarray, kw: dict) -> None:
+    """Integrate the parked members on their own from where they were parked (grouped by
+    that time) and write their states into ``Y`` (len(times), B, 58)."""
+    import dataclasses
+    by_time: dict = {}
+    for m, (tp, ym) in parker.parked.items():
+        by_time.setdefault(tp, []).append((m, ym))
+    for tp, members in sorted(by_time.items()):
+        idx = np.array([m for m, _ in members])
+        dead[idx] = False
+        later = np.flatnonzero(times > tp)
+        if later.size == 0:
+            continue
+        sub_sp = SpringParams(kappa=_rows(sp.kappa, idx, 2), q_rest=_rows(sp.q_rest, idx, 2),
+                              damping=_rows(sp.damping, idx, 2))
+        sub_ct = None if contact is None else dataclasses.replace(
+            contact, **{a: _rows(getattr(contact, a), idx, 1)
+                        for a in ("kappa_v", "d_v", "d_h")})
+        sub = simulate_batch(model, np.stack([ym for _, ym in members]), times[later],
+                             [sub_sp], sub_ct, t0=tp, park_stragglers=True, **kw)
+        Y[np.ix_(later, idx)] = np.concatenate([sub.q, sub.qd], axis=-1)
+        dead[idx] = ~sub.alive
+        died_at[idx] = np.where(sub.alive, died_at[idx], sub.died_at)
+
+
 def _checker(model: BodyModel, contact: Optional[ContactParams], dead: np.ndarray,
              died_at: np.ndarray, max_velocity: float, max_penetration: float,
              max_tilt: float):
@@ -117,7 +188,7 @@ def simulate_batch(model: BodyModel, y0: np.ndarray, t_eval: np.ndarray,
                    max_penetration: float = 0.05, max_tilt: float = 1.3,
                    stats: Optional[IntegrationStats] = None,
                    should_cancel: Optional[Callable[[], bool]] = None,
-                   integrator: str = "dp5") -> BatchSimulation:
+                   integrator: str = "dp5", park_stragglers: bool = False) -> BatchSimulation:
     """Simulate a batch of states ``y0 = [q, qd]`` (B, 58) to the times ``t_eval``.
 
     ``springs`` holds one (batched or shared) :class:`SpringParams` per phase, switching at
@@ -126,6 +197,14 @@ def simulate_batch(model: BodyModel, y0: np.ndarray, t_eval: np.ndarray,
     docstring); the integrator's own failures (step below ``min_step``) still raise
     :class:`core.errors.SolverError`.  ``integrator``: ``"dp5"`` or ``"rosw"``
     (:data:`core.physics.simulate.INTEGRATORS`).
+
+    ``park_stragglers`` (off by default; fitting needs one shared discretisation): a member
+    that alone holds the shared step size down -- its error norm above :data:`PARK_RATIO`
+    times every other live member's on :data:`PARK_STEPS` accepted steps in a row -- is
+    frozen, the others go on with longer steps, and it is integrated on its own (the same
+    way, recursively) from where it was parked.  Every member still meets the tolerance; only
+    the step sequence differs.  The members' results then depend on the batch's composition
+    within the tolerance, no longer exactly.
     """
     check_integrator(integrator)
     y = np.array(y0, dtype=float)
@@ -161,11 +240,19 @@ def simulate_batch(model: BodyModel, y0: np.ndarray, t_eval: np.ndarray,
             rhs = _rhs(model, sp, contact, dead, died_at)
             check = _checker(model, contact, dead, died_at, max_velocity, max_penetration,
                              max_tilt)
+            parker = _Parker(dead) if park_stragglers and B > 1 else None
             try:
                 Y = integrate_phase(integrator, rhs, model, sp, contact, ta, y, times,
                                     rtol=rtol, atol=atol, max_step=max_step,
                                     min_step=min_step, stats=st,
-                                    should_cancel=should_cancel, check=check)
+                                    should_cancel=should_cancel, check=check,
+                                    monitor=parker)
+                if parker is not None and parker.parked:
+                    _unpark(parker, Y, times, model, sp, contact, dead, died_at,
+                            dict(rtol=rtol, atol=atol, max_step=max_step, min_step=min_step,
+                                 max_velocity=max_velocity, max_penetration=max_penetration,
+                                 max_tilt=max_tilt, stats=st, should_cancel=should_cancel,
+                                 integrator=integrator))
                 break
             except SolverError as exc:
                 # the step size collapsed: freeze the member the integrator names (or, when it

@@ -168,7 +168,9 @@ def dopri5(fun: Callable[[float, np.ndarray], np.ndarray], t0: float, y0: np.nda
            check: Optional[Callable[[float, np.ndarray], None]] = None,
            should_cancel: Optional[Callable[[], bool]] = None,
            progress: Optional[Callable[[float, str], None]] = None,
-           stats: Optional[IntegrationStats] = None, pi_beta: float = 0.04) -> np.ndarray:
+           stats: Optional[IntegrationStats] = None, pi_beta: float = 0.04,
+           monitor: Optional[Callable[[float, np.ndarray, np.ndarray], object]] = None
+           ) -> np.ndarray:
     """Integrate ``y' = fun(t, y)`` for a batch of states from ``t0`` to ``t_eval[-1]``.
 
     Parameters
@@ -192,6 +194,12 @@ def dopri5(fun: Callable[[float, np.ndarray], np.ndarray], t0: float, y0: np.nda
         Filled with step counters.
     pi_beta : float
         Weight of the previous error in the PI step-size controller (0 = I controller).
+    monitor : callable (t, y, member errors (B,)) -> member indices or None, optional
+        Called after every accepted step (after ``check``) with the step's error norm per
+        member; the members it returns are frozen from then on (their derivative at the new
+        state is zeroed; ``fun`` must keep returning zero for them), e.g. to take a member that
+        holds the shared step size down out of the batch (:func:`core.physics.fit_sim.
+        simulate_batch` with ``park_stragglers``).
 
     Returns
     -------
@@ -264,6 +272,10 @@ def dopri5(fun: Callable[[float, np.ndarray], np.ndarray], t0: float, y0: np.nda
             y, t = y_new, (t_end if last else t_new)
             k1 = K[6].copy()
             _accepted(st, h, t, y, t0, span, check, should_cancel, progress)
+            if monitor is not None:
+                frozen = monitor(t, y, err_m)
+                if frozen is not None and len(frozen):
+                    k1[np.asarray(frozen, dtype=int)] = 0.0
             if err == 0:
                 factor = 10.0
             else:

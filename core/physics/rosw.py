@@ -91,7 +91,9 @@ def rosw34(fun: Callable[[float, np.ndarray], np.ndarray],
            check: Optional[Callable[[float, np.ndarray], None]] = None,
            should_cancel: Optional[Callable[[], bool]] = None,
            progress: Optional[Callable[[float, str], None]] = None,
-           stats: Optional[IntegrationStats] = None) -> np.ndarray:
+           stats: Optional[IntegrationStats] = None,
+           monitor: Optional[Callable[[float, np.ndarray, np.ndarray], object]] = None
+           ) -> np.ndarray:
     """Integrate the autonomous ``y' = fun(t, y)`` for a batch of states (B, n) to ``t_eval``.
 
     ``lin(y)`` returns an object whose ``solve(hg, r)`` gives ``x`` (B, n) with
@@ -151,6 +153,11 @@ def rosw34(fun: Callable[[float, np.ndarray], np.ndarray],
             y, f0, t = y_new, f1, (t_end if last else t_new)
             lin_y = None
             _accepted(st, h, t, y, t0, span, check, should_cancel, progress)
+            if monitor is not None:                   # as in dopri5: freeze these members
+                frozen = monitor(t, y, err_m)
+                if frozen is not None and len(frozen):
+                    f0 = f0.copy()
+                    f0[np.asarray(frozen, dtype=int)] = 0.0
             factor = MAX_GROWTH if err == 0 else min(MAX_GROWTH, max(
                 0.2, SAFETY * err ** (-1.0 / ORDER)))
             if rejected_last:

@@ -190,3 +190,44 @@ def test_linearisation_reuses_the_rhs_evaluation_at_the_same_state(model, B):
     np.testing.assert_allclose(reused.M, fresh.M, rtol=1e-12, atol=1e-12)
     np.testing.assert_allclose(reused.K, fresh.K, rtol=1e-12, atol=1e-9)
     assert np.abs(fresh.K).max() > 100.0                    # the contact terms are there
+
+
+def test_a_member_that_holds_the_shared_step_down_is_parked_and_finished_alone(model,
+                                                                               monkeypatch):
+    # member 1's springs are 4x stiffer: alone it needs ~1.7x the steps of the others.
+    # With park_stragglers it is taken out of the batch and integrated on its own; every
+    # member then stays within the tolerance of its own simulation (closer than in the shared
+    # steps), with per-member contact values (as the pipeline's first phase has)
+    import core.physics.fit_sim as fs
+    parked = []
+
+    class Spy(fs._Parker):
+        def __call__(self, t, y, err_m):
+            out = super().__call__(t, y, err_m)
+            if out:
+                parked.extend(out)
+            return out
+    monkeypatch.setattr(fs, "_Parker", Spy)
+    q0, qd0, sets, _ = _walk(model)
+    B = 3
+    ct = ContactParams(kappa_v=np.full(B, 5e4), d_v=np.full(B, 500.0), d_h=np.full(B, 2000.0))
+    kappa = np.full((B, 23), 300.0)
+    kappa[1] *= 4.0
+    sp = SpringParams(kappa=kappa, q_rest=np.repeat(sets[0].q_rest[None], B, 0),
+                      damping=np.full((B, 23), 3.0))
+    y0 = np.repeat(np.concatenate([q0, qd0])[None], B, 0)
+    t = np.linspace(0.0, 0.4, 25)
+    kw = dict(rtol=1e-3, atol=1e-5, integrator="rosw")
+    shared = simulate_batch(model, y0, t, [sp], ct, **kw)
+    assert not parked
+    bs = simulate_batch(model, y0, t, [sp], ct, park_stragglers=True, **kw)
+    assert parked == [1]
+    assert bs.alive.all()
+    ct1 = ContactParams(kappa_v=5e4, d_v=500.0, d_h=2000.0)
+    for b in range(B):
+        own = simulate(model, q0, qd0, t, SpringParams(kappa=kappa[b], q_rest=sets[0].q_rest,
+                                                       damping=3.0), ct1, **kw)
+        dev = np.abs(bs.q[:, b] - own.q).max()
+        assert dev < 1e-3, (b, dev)
+        if b != 1:
+            assert dev < np.abs(shared.q[:, b] - own.q).max()
