@@ -210,6 +210,8 @@ _AUG[NDOF:, NDOF:] = 1e20 * np.eye(NDOF)
 
 #: stacks of at most this many small matrices use one ``matmul``; larger ones column sums
 SMALL = 64
+#: segment x batch sizes up to this build the spatial inertias by one feature matmul
+FEATS_MAX = NSEG * 11
 #: angle arrays larger than this use the half-angle tangent
 TAN_MIN = 64
 #: batches of at least this many states use the articulated-body algorithm, smaller ones the
@@ -569,7 +571,7 @@ def inertias(md: ModelData, st: State) -> State:
     B, R, com = st.B, st.R, st.com
     Rt = np.swapaxes(R, -1, -2)
     X = R * md.inertia_d if md.inertia_diag else mm(R, md.inertia)    # R I
-    if B * NSEG <= SMALL:
+    if B * NSEG <= FEATS_MAX:
         f = st.buf.feats                          # [Ic (9), m c c^T (9), m |c|^2, m c, m]
         np.matmul(X, Rt, out=f[..., 0:9].reshape(NSEG, B, 3, 3))
         h = np.multiply(com, md.mass3, out=f[..., 19:22])
