@@ -899,7 +899,10 @@ def _gauss_newton(prob: _Problem, full_of, jacobian, x0, f_start, lo, hi, maxite
     n = x.size
     stall = 0
     for _ in range(maxiter):
-        J, r = jacobian(x)                                # J: (n, R)
+        try:
+            J, r = jacobian(x)                            # J: (n, R)
+        except SolverError:
+            break              # no derivative here (the integrator gave up): keep the best x
         d = np.sqrt(np.sum(J * J, axis=1)) + 1e-8
         cands = []
         for mult in (0.1, 1.0, 10.0):
@@ -909,8 +912,13 @@ def _gauss_newton(prob: _Problem, full_of, jacobian, x0, f_start, lo, hi, maxite
                              method="bvls")
             cands.append((mult, np.clip(x + sol.x, lo, hi)))
         X = np.stack([full_of(c) for _, c in cands])
-        R = prob.run(X, f0, f_end, y_start, tau_prev)[0]
-        fs = np.sum(R * R, axis=1)
+        try:
+            R = prob.run(X, f0, f_end, y_start, tau_prev)[0]
+            fs = np.sum(R * R, axis=1)
+        except SolverError:
+            # the integrator gave up on every trial point (steps below the floor): a rejected
+            # step, as when none lowers the objective
+            fs = np.full(len(cands), np.inf)
         i = int(np.argmin(fs))
         if fs[i] < f:
             rel = (f - fs[i]) / max(f, 1e-300)

@@ -351,3 +351,38 @@ def test_fit_motion_can_be_cancelled_and_reports_progress(zero_g):
         fit_motion(zero_g, q, 60.0, floor_height=-100.0, phases=[0, 8],
                    progress=lambda f, m: seen.append((f, m)), should_cancel=lambda: True)
     assert seen and seen[0][0] == 0.0 and all(0.0 <= f <= 1.0 for f, _ in seen)
+
+
+def test_gauss_newton_survives_trial_points_the_integrator_gives_up_on():
+    # a quadratic whose trial simulations fail (SolverError: the step size collapsed) beyond
+    # |x| = 0.5: the optimiser treats them as rejected steps and still improves, and a failing
+    # linearisation ends it at the best point so far instead of raising
+    from core.errors import SolverError
+    from core.physics.fit import _gauss_newton
+    target = np.array([0.3, -0.2])
+
+    class Prob:
+        fail_jacobian = False
+
+        def run(self, X, *a):
+            if np.abs(X).max() > 0.5:
+                raise SolverError("step size fell below 1e-06 s (worst batch member 0)")
+            return (X - target, None, None, np.ones(len(X), bool))
+
+    prob = Prob()
+
+    def jacobian(x):
+        if prob.fail_jacobian:
+            raise SolverError("step size fell below 1e-06 s")
+        return np.eye(2), x - target
+
+    x0 = np.zeros(2)
+    f0 = float(target @ target)
+    lo, hi = np.full(2, -5.0), np.full(2, 5.0)
+    x, f = _gauss_newton(prob, lambda v: v, jacobian, x0, f0, lo, hi, 20, None, None, None,
+                         None)
+    assert f < 1e-3 * f0 and np.allclose(x, target, atol=0.03)
+    prob.fail_jacobian = True
+    x, f = _gauss_newton(prob, lambda v: v, jacobian, x0, f0, lo, hi, 20, None, None, None,
+                         None)
+    assert f == f0 and np.array_equal(x, x0)
