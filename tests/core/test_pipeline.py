@@ -268,6 +268,37 @@ def test_greedy_phase_simulation_picks_the_closest_springs_and_is_continuous(syn
     assert chosen0 == [0, 0]
 
 
+def test_passes_that_kept_the_same_state_share_their_candidates_runs(synthetic, monkeypatch):
+    """Two unrefined passes keep the same state every phase: the later phases simulate the
+    candidates once (a batch of C, not 2C), and both passes return the same motion."""
+    import core.physics.fit_sim as fs
+    from core.physics import BodyModel
+    from core.pipeline import _greedy_phase_passes
+    jm, motions, thetas = synthetic
+    body = BodyModel.from_motion(motions[0], 75.0)
+    edges = np.array([0, S.N_FRAMES // 2, S.N_FRAMES])
+    target = motions[1].positions - motions[1].positions.mean(axis=1, keepdims=True)
+    sizes = []
+    orig = fs.simulate_batch
+
+    def spy(model, y0, *a, **k):
+        sizes.append(len(y0))
+        return orig(model, y0, *a, **k)
+    monkeypatch.setattr(fs, "simulate_batch", spy)
+    gen = _greedy_phase_passes(body, thetas[:3], edges, S.FPS, target, S.N_FRAMES, rtol=1e-4,
+                               atol=1e-6, max_step=0.01, passes=(0, 0))
+    while True:
+        try:
+            next(gen)
+        except StopIteration as stop:
+            out = stop.value
+            break
+    assert sizes == [3, 3]                 # without the sharing: [3, 6]
+    (a, ca, sa), (b, cb, sb) = out
+    assert ca == cb and sa == sb
+    np.testing.assert_array_equal(a.q, b.q)
+
+
 def test_rest_angle_refinement_undoes_a_shifted_rest_angle(synthetic):
     """refine > 0: with the target being sequence 1's own motion and its Theta given with every
     knee and hip rest angle shifted by 0.15 rad, the per-phase refinement moves the rest angles
