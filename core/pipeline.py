@@ -198,11 +198,11 @@ def _greedy_phase_passes(body: BodyModel, thetas: List[Theta], edges: np.ndarray
     The passes run in lockstep: phase 0 is one batch for all (its candidates do not depend on
     the pass), and every later phase simulates all passes' candidates in one batch (at small
     batch sizes a right-hand side costs about the same for 6 states as for 12); passes that
-    have kept the same state so far (no refinement accepted yet) share their candidates' runs.
-    A generator:
-    yields the index of every phase done and returns one entry per pass, ``(simulation, chosen
-    candidate per phase, score after each phase)`` or the :class:`SolverError` that stopped
-    that pass.  When pass 0 fails the error is raised.
+    have kept the same state so far (no refinement accepted yet) share their candidates' runs,
+    and a candidate that alone holds a batch's step size down is finished on its own
+    (``park_stragglers``).  A generator: yields the index of every phase done and returns one
+    entry per pass, ``(simulation, chosen candidate per phase, score after each phase)`` or the
+    :class:`SolverError` that stopped that pass.  When pass 0 fails the error is raised.
     """
     from .physics.fit_sim import simulate_batch
     from .physics.forces import ContactParams, SpringParams
