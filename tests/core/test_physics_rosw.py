@@ -192,8 +192,10 @@ def test_linearisation_reuses_the_rhs_evaluation_at_the_same_state(model, B):
     assert np.abs(fresh.K).max() > 100.0                    # the contact terms are there
 
 
+@pytest.mark.parametrize("integrator, tol", [("rosw", (1e-3, 1e-5)), ("dp5", (1e-4, 1e-6))])
 def test_a_member_that_holds_the_shared_step_down_is_parked_and_finished_alone(model,
-                                                                               monkeypatch):
+                                                                               monkeypatch,
+                                                                               integrator, tol):
     # member 1's springs are 4x stiffer: alone it needs ~1.7x the steps of the others.
     # With park_stragglers it is taken out of the batch and integrated on its own; every
     # member then stays within the tolerance of its own simulation (closer than in the shared
@@ -217,7 +219,7 @@ def test_a_member_that_holds_the_shared_step_down_is_parked_and_finished_alone(m
                       damping=np.full((B, 23), 3.0))
     y0 = np.repeat(np.concatenate([q0, qd0])[None], B, 0)
     t = np.linspace(0.0, 0.4, 25)
-    kw = dict(rtol=1e-3, atol=1e-5, integrator="rosw")
+    kw = dict(rtol=tol[0], atol=tol[1], integrator=integrator)
     shared = simulate_batch(model, y0, t, [sp], ct, **kw)
     assert not parked
     bs = simulate_batch(model, y0, t, [sp], ct, park_stragglers=True, **kw)
