@@ -210,8 +210,6 @@ _AUG[NDOF:, NDOF:] = 1e20 * np.eye(NDOF)
 
 #: stacks of at most this many small matrices use one ``matmul``; larger ones column sums
 SMALL = 64
-#: segment x batch sizes up to this build the spatial inertias by one feature matmul
-FEATS_MAX = NSEG * 11
 #: angle arrays larger than this use the half-angle tangent
 TAN_MIN = 64
 #: batches of at least this many states use the articulated-body algorithm, smaller ones the
@@ -219,6 +217,9 @@ TAN_MIN = 64
 ABA_MIN_BATCH = 12
 #: batches of at least this many states use the structure-of-arrays engine (:mod:`._batch`)
 BATCH_MIN = 12
+#: segment x batch sizes up to this (every batch of this engine) build the spatial inertias
+#: by one feature matmul
+FEATS_MAX = NSEG * (BATCH_MIN - 1)
 
 
 # --------------------------------------------------------------------------------------------

@@ -161,6 +161,20 @@ def _accepted(st: IntegrationStats, h: float, t: float, y: np.ndarray, t0: float
         progress(min(1.0, (t - t0) / max(span, 1e-300)), f"t = {t:.3f} s")
 
 
+def _monitored(monitor, t: float, y: np.ndarray, err_m: np.ndarray, f: np.ndarray
+               ) -> np.ndarray:
+    """After an accepted step: ``f`` (the derivative at ``y``, the next step's first stage)
+    with the rows of the members ``monitor(t, y, err_m)`` freezes zeroed (a copy then)."""
+    if monitor is None:
+        return f
+    frozen = monitor(t, y, err_m)
+    if frozen is None or not len(frozen):
+        return f
+    f = f.copy()
+    f[np.asarray(frozen, dtype=int)] = 0.0
+    return f
+
+
 def dopri5(fun: Callable[[float, np.ndarray], np.ndarray], t0: float, y0: np.ndarray,
            t_eval: np.ndarray, *, rtol: float = 1e-6, atol: float = 1e-8,
            max_step: float = np.inf, first_step: Optional[float] = None,
@@ -272,10 +286,7 @@ def dopri5(fun: Callable[[float, np.ndarray], np.ndarray], t0: float, y0: np.nda
             y, t = y_new, (t_end if last else t_new)
             k1 = K[6].copy()
             _accepted(st, h, t, y, t0, span, check, should_cancel, progress)
-            if monitor is not None:
-                frozen = monitor(t, y, err_m)
-                if frozen is not None and len(frozen):
-                    k1[np.asarray(frozen, dtype=int)] = 0.0
+            k1 = _monitored(monitor, t, y, err_m, k1)
             if err == 0:
                 factor = 10.0
             else:

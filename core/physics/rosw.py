@@ -39,7 +39,7 @@ from ._engine import _AUG, inverse_factor
 from .dynamics import Workspace
 from .forces import sigmoid
 from .integrate import (IntegrationStats, _accepted, _fill, _frames_until, _guard,
-                        _member_errors, _setup)
+                        _member_errors, _monitored, _setup)
 from .model import TOPOLOGY
 
 # ROS34PW2 (Rang & Angermann, BIT 45, 2005): alpha (a), gamma (g, lower, diagonal GAMMA), b, b^
@@ -153,11 +153,7 @@ def rosw34(fun: Callable[[float, np.ndarray], np.ndarray],
             y, f0, t = y_new, f1, (t_end if last else t_new)
             lin_y = None
             _accepted(st, h, t, y, t0, span, check, should_cancel, progress)
-            if monitor is not None:                   # as in dopri5: freeze these members
-                frozen = monitor(t, y, err_m)
-                if frozen is not None and len(frozen):
-                    f0 = f0.copy()
-                    f0[np.asarray(frozen, dtype=int)] = 0.0
+            f0 = _monitored(monitor, t, y, err_m, f0)
             factor = MAX_GROWTH if err == 0 else min(MAX_GROWTH, max(
                 0.2, SAFETY * err ** (-1.0 / ORDER)))
             if rejected_last:
@@ -221,50 +217,49 @@ class BodyDamping:
         d = np.asarray(springs.damping, dtype=float)
         self.damping = d if d.ndim == 2 else d[None]
 
+    def _jacobians(self, S: np.ndarray, pos: np.ndarray) -> np.ndarray:
+        """Contact point Jacobians (B, P, 3, 29) from the world motion subspaces S (B, 29, 6)
+        (angular, linear at the origin) and the points (B, P, 3): ``v_p = v_O + omega x p``
+        per DOF column, for the DOFs that move the point's segment."""
+        J = np.cross(S[:, None, :, :3], pos[:, :, None]) + S[:, None, :, 3:]   # (B, P, 29, 3)
+        J *= self.mask[None, :, :, None]
+        return np.swapaxes(J, -1, -2)
+
     def point_jacobians(self, q: np.ndarray, update: bool = True) -> np.ndarray:
         """Contact point Jacobians (B, P, 3, 29) (``v_p = J_p qd``) and positions (B, P, 3);
         ``update=False``: of the workspace's current states."""
         if update:
             self.ws.update(q, checked=False)
         kin = self.ws.kin
-        pos = self.ws.contact_positions()                            # (B, P, 3)
         axis, point = kin.axis, kin.dof_point                         # (B, 29, 3)
-        J = np.cross(axis[:, None], pos[:, :, None] - point[:, None])  # (B, P, 29, 3)
-        J[:, :, 0:3] = axis[:, None, 0:3]
-        J *= self.mask[None, :, :, None]
-        return np.swapaxes(J, -1, -2), pos
-
-    def _reused(self, y: np.ndarray):
-        """(M, J, pos) from the source's evaluation at ``y``, or None."""
-        got = self.source.linearisation(y) if self.source is not None else None
-        if got is None:
-            return None
-        M, S, pos = got
-        # v_p = v_O + omega x p per DOF column (S = [omega, v_O]), DOFs above p's segment only
-        J = np.cross(S[:, None, :, :3], pos[:, :, None]) + S[:, None, :, 3:]   # (B, P, 29, 3)
-        J *= self.mask[None, :, :, None]
-        return M, np.swapaxes(J, -1, -2), pos
+        S = np.concatenate([axis, np.cross(point, axis)], axis=-1)     # (B, 29, 6)
+        S[:, 0:3] = 0.0                                                # root translation
+        S[:, 0:3, 3:] = axis[:, 0:3]
+        pos = self.ws.contact_positions()                            # (B, P, 3)
+        return self._jacobians(S, pos), pos
 
     def __call__(self, y: np.ndarray) -> _BodyFactor:
         n = self.n
         B = y.shape[0]
-        finite = bool(np.isfinite(y).all())
-        got = self._reused(y) if finite else None
-        if not finite:
-            y = np.where(np.isfinite(y), y, 0.0)
-        q, qd = y[:, :n], y[:, n:]
+        # the source's kinematics and mass matrix at this very state, when it has them
+        got = (self.source.linearisation(y)
+               if self.source is not None and np.isfinite(y).all() else None)
         if got is None:
-            self.ws.update(q, qd, checked=False)
+            y = np.where(np.isfinite(y), y, 0.0)
+            self.ws.update(y[:, :n], y[:, n:], checked=False)
             M = self.ws.mass_matrix()
         else:
-            M, J, pos = got
+            M, S, pos = got
+        qd = y[:, n:]
         K = np.zeros((B, n, n))
         idx = np.arange(6, n)
         K[:, idx, idx] = self.damping
         c = self.contact
         if c is not None:
             if got is None:
-                J, pos = self.point_jacobians(q, update=False)
+                J, pos = self.point_jacobians(y[:, :n], update=False)
+            else:
+                J = self._jacobians(S, pos)
             P = pos.shape[1]
             Jf = J.reshape(B, 3 * P, n)
             vel = (Jf @ qd[:, :, None]).reshape(B, P, 3)
