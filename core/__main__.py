@@ -28,6 +28,10 @@ from typing import List, Optional, Sequence
 
 from .errors import MonoKineticsError
 
+#: ``run --refine-mode``: the refinements tried (``core.pipeline.run_steps(refine_modes=...)``)
+REFINE_MODE_CHOICES = {"auto": "auto", "offset": ("offset",),
+                       "gauss-newton": ("gauss-newton",), "both": ("offset", "gauss-newton")}
+
 __all__ = ["main", "write_plots"]
 
 
@@ -92,6 +96,8 @@ def _run(args: argparse.Namespace) -> int:
                   flush=True)
 
     extra = {} if args.refine is None else {"refine": args.refine}
+    if args.refine_mode is not None:
+        extra["refine_modes"] = REFINE_MODE_CHOICES[args.refine_mode]
     if args.integrator is not None:
         extra["integrator"] = args.integrator
     extra["knn_rows"] = parse_knn_rows(args.knn_rows)
@@ -261,6 +267,11 @@ def main(argv: Optional[Sequence[str]] = None) -> int:
                     help="rounds of rest-angle refinement per phase against the clip's NRSfM "
                          "(theta-choice phase; 0: off; default: "
                          "core.pipeline.REFINE)")
+    rn.add_argument("--refine-mode", choices=tuple(REFINE_MODE_CHOICES),
+                    help="the refinement tried next to the unrefined run: offset (mean "
+                         "joint-angle offset), gauss-newton (Jacobian of the joints over the "
+                         "rest angles), both (the run closest in 2D is kept) or auto "
+                         "(default: both, offset only for noisy tracks)")
     rn.add_argument("--integrator", choices=("rosw", "dp5"),
                     help="integrator of the simulation: rosw (default: Rosenbrock-W, damping "
                          "implicit, about 2x faster) or dp5 (Dormand-Prince 5, the paper's)")

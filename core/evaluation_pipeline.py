@@ -158,11 +158,13 @@ class PipelineEvalSettings:
         springs closest to the clip's NRSfM; ``"best"``: one whole Theta chosen so;
         ``"first"``: the paper's k-NN regression).
     refine : the pipeline's ``refine`` (rounds of rest-angle refinement per phase; 0: off).
+    refine_modes : the pipeline's ``refine_modes`` (``"auto"``, or ``"offset"`` and/or
+        ``"gauss-newton"``).
     integrator : the pipeline's ``integrator`` (``"rosw"`` or ``"dp5"``).
     run_timeout_s : CPU seconds after which one pipeline run is stopped and counted as failed
         (``timeout``): a stiff regressed Theta can make the simulation crawl for minutes before
-        it fails (None: no limit).  120 s: a 100-frame walk takes about 40 s with the refined
-        second pass of ``refine`` (20 s without).
+        it fails (None: no limit).  300 s: a 100-frame walk takes about 40 s with the refined
+        passes of ``refine`` (15 s without), about twice that under the evaluation's load.
     """
 
     seeds: Tuple[int, ...] = (0,)
@@ -184,8 +186,9 @@ class PipelineEvalSettings:
     timing_repeats: int = 3
     theta_choice: str = "phase"
     refine: int = REFINE
+    refine_modes: object = "auto"
     integrator: str = INTEGRATOR
-    run_timeout_s: Optional[float] = 120.0
+    run_timeout_s: Optional[float] = 300.0
 
     @classmethod
     def quick(cls, **changes) -> "PipelineEvalSettings":
@@ -373,7 +376,8 @@ def _run_one(tracks, truth_world: np.ndarray, truth_cam: np.ndarray, jm: JointMo
         res = run(tracks, jm, body_height=body_height, body_mass=body_mass,
                   camera_model=st.camera_model, nrsfm_options=st.nrsfm_options, info=info,
                   theta_choice=st.theta_choice, refine=st.refine,
-                  integrator=st.integrator, timings=tim, should_cancel=over_budget)
+                  refine_modes=st.refine_modes, integrator=st.integrator, timings=tim,
+                  should_cancel=over_budget)
     except CancelledError:
         if not timed_out[0]:
             raise
@@ -754,7 +758,8 @@ def _timing(jm: JointModel, clips, tests: List[_TestSeq], st: PipelineEvalSettin
                                                                          jm.body_mass),
                 camera_model=st.camera_model, nrsfm_options=st.nrsfm_options, timings=tim,
                 theta_choice=st.theta_choice, refine=st.refine,
-                integrator=st.integrator, info=info, should_cancel=over)
+                refine_modes=st.refine_modes, integrator=st.integrator, info=info,
+                should_cancel=over)
         except (MonoKineticsError, CancelledError) as exc:
             rows.append({"failed": f"{type(exc).__name__}: {exc}"})
             tick(f"timing run {r + 1} failed")
@@ -776,6 +781,9 @@ def _timing(jm: JointModel, clips, tests: List[_TestSeq], st: PipelineEvalSettin
         out["knn_plus_simulation_cpu_s"] = med.get("knn_cpu", 0.0) + med.get("simulation_cpu",
                                                                              0.0)
         out["timing_mode"] = ok[0].get("timing_mode")
+    out["refine"] = int(st.refine)
+    out["refine_modes"] = (st.refine_modes if isinstance(st.refine_modes, str)
+                           else list(st.refine_modes))
     return out
 
 
@@ -1224,6 +1232,10 @@ def main(argv: Optional[Sequence[str]] = None) -> int:
     ap.add_argument("--refine", type=int, default=PipelineEvalSettings.refine, metavar="N",
                     help="rounds of rest-angle refinement per phase (0: off; default "
                          "%(default)s)")
+    ap.add_argument("--refine-mode", choices=("auto", "offset", "gauss-newton", "both"),
+                    default="auto", help="refinement(s) tried next to the unrefined run "
+                                         "(default %(default)s: both, offset only for noisy "
+                                         "tracks)")
     ap.add_argument("--integrator", choices=("rosw", "dp5"),
                     default=PipelineEvalSettings.integrator,
                     help="integrator of the simulations (default %(default)s)")
@@ -1246,6 +1258,8 @@ def main(argv: Optional[Sequence[str]] = None) -> int:
         clips = load_clips(files)
         kw = dict(seeds=tuple(int(s) for s in args.seeds.split(",") if s.strip()),
                   theta_choice=args.theta_choice, refine=args.refine,
+                  refine_modes={"auto": "auto", "both": ("offset", "gauss-newton")}.get(
+                      args.refine_mode, (args.refine_mode,)),
                   integrator=args.integrator, body_height=args.body_height, include_synthetic=args.include_synthetic)
         if args.quick:
             st = PipelineEvalSettings.quick(**kw)

@@ -42,11 +42,13 @@ How Theta meets a new subject (documented choices the paper leaves open)
   motion): then the simulation runs over the training duration, where its Theta is known to
   hold, and its states are resampled onto the clip (``timing="warp"``, with a warning).
 * **Per-phase choice and rest-angle refinement** (beyond the paper; ``theta_choice="phase"``,
-  ``refine``): phase by phase the candidate spring set (regression or a neighbour's) closest to
-  the clip's NRSfM is kept, and its rest angles are moved towards the NRSfM's joint angles
-  (:func:`_greedy_phase_simulation`); the run with and the run without that refinement are
-  compared over the whole clip by their 2D reprojection residual against the tracks (per-frame
-  weak-perspective cameras), and the closer is kept.
+  ``refine``, ``refine_modes``): phase by phase the candidate spring set (regression or a
+  neighbour's) closest to the clip's NRSfM is kept, and its rest angles are moved towards the
+  NRSfM (:func:`_greedy_phase_simulation`, :func:`_refine_round`): by the mean joint-angle
+  offset (``"offset"``), or by damped Gauss-Newton steps on the phase's joint positions with
+  a finite-difference Jacobian over all 23 rest angles (``"gauss-newton"``).  The run without
+  refinement and one run per mode are compared over the whole clip by their 2D reprojection
+  residual against the tracks (per-frame weak-perspective cameras), and the closest is kept.
 * **Integrator** (``integrator``): a Rosenbrock-W method with the contact and joint damping
   implicit (:mod:`core.physics.rosw`; beyond the paper; the default), which takes longer steps
   on the stiff contact, or Dormand-Prince 5(4) as in the paper and the training.
@@ -91,6 +93,19 @@ WARP_RATIO = 1.25
 REFINE = 1
 #: Line search of one refinement round: fractions of the mean joint-angle offset tried.
 REFINE_STEPS = np.array([0.5, 1.0, 1.5])
+#: How a refinement round moves the rest angles: ``"offset"`` (the mean joint-angle offset,
+#: times :data:`REFINE_STEPS`) or ``"gauss-newton"`` (those steps and damped Gauss-Newton steps
+#: on the phase's joint positions, from a finite-difference Jacobian of all rest angles).
+REFINE_MODE = "gauss-newton"
+#: The refined passes ``run_steps(refine_modes="auto")`` runs next to the unrefined one on
+#: clean tracks (modes as :data:`REFINE_MODE`; noisy tracks: the offset step only); the run
+#: whose joints reproject closest to the tracks is kept.
+REFINE_MODES = ("offset", "gauss-newton")
+#: Gauss-Newton refinement: rest-angle difference of the Jacobian columns (rad), the
+#: Levenberg-Marquardt dampings tried (times the mean diagonal of J^T J), the largest step (rad).
+REFINE_FD_STEP = 0.03
+REFINE_DAMPING = np.array([1e-3, 1e-2, 1e-1])
+REFINE_MAX_STEP = 0.5
 #: Stages timed in ``timings`` (seconds).
 STAGES = ("nrsfm", "knn", "body", "simulation", "camera", "analysis")
 #: Smallest integrator step of the inference simulations, s (the batched simulations' floor,
@@ -175,7 +190,7 @@ def _greedy_phase_simulation(body: BodyModel, thetas: List[Theta], edges: np.nda
 def _greedy_phase_passes(body: BodyModel, thetas: List[Theta], edges: np.ndarray, fps: float,
                          rough_c: np.ndarray, clip_frames: int, *, rtol: float, atol: float,
                          max_step: float, min_step: float = MIN_STEP,
-                         passes: Tuple[int, ...] = (0,), integrator: str = "dp5",
+                         passes: Tuple = (0,), integrator: str = "dp5",
                          should_cancel: Cancel = None) -> Generator[int, None, list]:
     """Phase by phase, the spring set (of ``thetas``) that keeps the motion closest to the
     clip's NRSfM ``rough_c`` (F, 21, 3), centred per frame -- for several passes at once.
@@ -188,12 +203,11 @@ def _greedy_phase_passes(body: BodyModel, thetas: List[Theta], edges: np.ndarray
     frames so far after one rigid alignment (:func:`core.metrics.sequence_errors`), the
     simulation's frames mapped linearly onto the clip's ``clip_frames`` frames.
 
-    A pass with ``r = passes[k]`` > 0 rounds refines: after the choice, up to ``r`` rounds
-    move the kept spring set's rest angles by the phase's mean offset between the rough
-    reconstruction's joint angles (inverse kinematics on ``body``) and the simulated ones,
-    times 0.5, 1 and 1.5 (one batch from the same start state); the closest of these is kept
-    when it is closer than the set before.  Stiffness, damping and contact stay the
-    candidate's.
+    A pass ``passes[k] = (r, mode)`` (or ``r``, with :data:`REFINE_MODE`) with ``r`` > 0 refines:
+    after the choice, up to ``r`` rounds of :func:`_refine_round` move the kept spring set's rest
+    angles towards the rough reconstruction (its joint angles by inverse kinematics on
+    ``body``, its joint positions); the closest trial is kept when it is closer than the set
+    before.  Stiffness, damping and contact stay the candidate's.
 
     The passes run in lockstep: phase 0 is one batch for all (its candidates do not depend on
     the pass), and every later phase simulates all passes' candidates in one batch (at small
@@ -217,14 +231,15 @@ def _greedy_phase_passes(body: BodyModel, thetas: List[Theta], edges: np.ndarray
 
     sets = [th.springs() for th in thetas]
     q_tgt = None
-    if max(passes) > 0:
+    if any((e if np.isscalar(e) else e[0]) > 0 for e in passes):
         # the rough reconstruction's joint angles (only the internal ones are used)
         from .physics.ik import inverse_kinematics
         q_tgt = inverse_kinematics(body, ref_all, sk.JOINTS, missing="skip").q
 
     class _Pass:
-        def __init__(self, rounds: int) -> None:
-            self.rounds = rounds
+        def __init__(self, entry) -> None:
+            self.rounds, self.mode = ((entry, REFINE_MODE) if np.isscalar(entry)
+                                      else (int(entry[0]), str(entry[1])))
             self.q = np.empty((F, sk.N_DOF))
             self.qd = np.empty((F, sk.N_DOF))
             self.chosen: List[int] = []
@@ -234,7 +249,7 @@ def _greedy_phase_passes(body: BodyModel, thetas: List[Theta], edges: np.ndarray
             self.y: Optional[np.ndarray] = None
             self.failed: Optional[SolverError] = None
 
-    runs = [_Pass(r) for r in passes]
+    runs = [_Pass(e) for e in passes]
     contact = None
     cts = [th.contact(0.0) for th in thetas]
 
@@ -311,29 +326,13 @@ def _greedy_phase_passes(body: BodyModel, thetas: List[Theta], edges: np.ndarray
                 best = (float(err[c]), sets[c][p], bs.q[:, m0], bs.qd[:, m0], pos[:, m0])
                 start = y0[m0]
                 for _ in range(run_.rounds):
-                    # Eq. 10 on this phase's rest angles alone, by a fixed-point step: a spring
-                    # holds its joint near q_rest + (other torques) / kappa, so shifting q_rest
-                    # by the mean angle offset shifts the mean angle by about as much
-                    sp0 = best[1]
-                    delta = np.mean(q_tgt[frames, 6:] - best[2][:, 6:], axis=0)
-                    A = REFINE_STEPS.size
-                    spr = SpringParams(kappa=np.repeat(sp0.kappa[None], A, 0),
-                                       q_rest=sp0.q_rest[None] + REFINE_STEPS[:, None]
-                                       * delta[None],
-                                       damping=np.repeat(sp0.damping[None], A, 0))
+                    before = best[0]
                     try:
-                        br = simulate(np.repeat(start[None], A, 0), spr, contact, frames)
+                        best = _refine_round(best, start, contact, frames, q_tgt, ref,
+                                             before_p, score, simulate, positions,
+                                             mode=run_.mode)
                     except SolverError:
                         break
-                    pr = positions(br, spr, contact, frames)
-                    before = best[0]
-                    for m in np.flatnonzero(br.alive):
-                        e = score(pr[:, m])
-                        if e < best[0]:
-                            best = (float(e), SpringParams(kappa=sp0.kappa,
-                                                           q_rest=spr.q_rest[m],
-                                                           damping=sp0.damping),
-                                    br.q[:, m], br.qd[:, m], pr[:, m])
                     if best[0] >= before:
                         break
                 run_.chosen.append(c)
@@ -361,6 +360,96 @@ def _greedy_phase_passes(body: BodyModel, thetas: List[Theta], edges: np.ndarray
                                      springs=run_.springs, phase_times=edges[1:-1] / fps,
                                      contact=contact), run_.chosen, run_.scores))
     return out
+
+
+def _refine_round(best: tuple, start: np.ndarray, contact, frames: np.ndarray,
+                  q_tgt: np.ndarray, ref: np.ndarray, before_p: np.ndarray,
+                  score: Callable, simulate: Callable, positions: Callable, *,
+                  mode: str = REFINE_MODE) -> tuple:
+    """One refinement round of a phase's rest angles (:func:`_greedy_phase_passes`).
+
+    ``best`` = (score, springs, q, qd, joint positions) of the phase simulated from ``start``;
+    returns the closest of it and the trial rest angles (beyond the paper).
+
+    * Offset steps: a spring holds its joint near ``q_rest + (other torques) / kappa``, so
+      shifting ``q_rest`` by the phase's mean offset between the rough reconstruction's joint
+      angles ``q_tgt`` and the simulated ones shifts the mean angle by about as much; tried
+      times :data:`REFINE_STEPS`.
+    * ``mode="gauss-newton"`` (else ``"offset"``): Eq. 10's tracking term on this phase alone (joint
+      positions, the rest angles as the only unknowns).  The Jacobian of the phase's centred,
+      aligned joint positions by forward differences of every internal rest angle, simulated in
+      the same batch as the offset steps and the base point (one shared step sequence, so the
+      differences are not integration noise); then damped Gauss-Newton (Levenberg-Marquardt)
+      steps for :data:`REFINE_DAMPING`, one more batch.  Stiffness, damping and contact stay
+      the candidate's.
+    """
+    sp0 = best[1]
+    nq = sp0.q_rest.shape[-1]
+    delta = np.mean(q_tgt[frames, 6:] - best[2][:, 6:], axis=0)
+    trials = [sp0.q_rest[None] + REFINE_STEPS[:, None] * delta[None]]
+    if mode not in ("offset", "gauss-newton"):
+        raise InvalidValueError(f"unknown refinement mode {mode!r}")
+    gn = mode == "gauss-newton"
+    if gn:
+        trials = [sp0.q_rest[None], sp0.q_rest[None] + REFINE_FD_STEP * np.eye(nq)] + trials
+    best, base = _refine_trials(best, np.concatenate(trials), start, contact, frames, score,
+                                simulate, positions, keep=(nq + 1) if gn else 0)
+    if base is None:
+        return best
+    # residuals of the phase's joints after the base point's alignment (done = frames so far)
+    a = len(before_p)
+    refp = ref[a:]
+
+    def centred(p):
+        return p - p.mean(axis=-2, keepdims=True)
+
+    done = centred(np.concatenate([before_p, base[0]]))
+    ok = np.isfinite(ref).all(axis=-1)
+    A_, B_ = done[ok], ref[ok]
+    ca, cb = A_.mean(axis=0), B_.mean(axis=0)
+    from .metrics import _kabsch
+    rot = _kabsch(A_ - ca, B_ - cb)
+    okp = ok[a:]
+
+    def resid(p):
+        return (((centred(p) - ca) @ rot.T + cb - refp)[okp]).ravel()
+
+    r0 = resid(base[0])
+    J = np.stack([(resid(p) - r0) / REFINE_FD_STEP for p in base[1:]], axis=1)
+    JtJ, g = J.T @ J, J.T @ r0
+    scale = float(np.mean(np.diag(JtJ))) or 1.0
+    steps = []
+    for lam in REFINE_DAMPING:
+        d = -np.linalg.solve(JtJ + lam * scale * np.eye(nq), g)
+        big = np.abs(d).max()
+        if big > REFINE_MAX_STEP:
+            d *= REFINE_MAX_STEP / big
+        steps.append(sp0.q_rest + d)
+    return _refine_trials(best, np.stack(steps), start, contact, frames, score, simulate,
+                          positions, springs0=sp0)[0]
+
+
+def _refine_trials(best, q_rest, start, contact, frames, score, simulate, positions, *,
+                   keep: int = 0, springs0=None):
+    """Simulate the phase from ``start`` with the rest angles ``q_rest`` (A, 23) (the other
+    spring parameters those of ``springs0``, default ``best``'s) and keep the closest of
+    ``best`` and the trials; returns ``(best, base)``, ``base`` the joint positions of the first
+    ``keep`` trials (None when ``keep`` is 0 or one of them diverged)."""
+    from .physics.forces import SpringParams
+    sp0 = springs0 if springs0 is not None else best[1]
+    A = len(q_rest)
+    spr = SpringParams(kappa=np.repeat(sp0.kappa[None], A, 0), q_rest=q_rest,
+                       damping=np.repeat(sp0.damping[None], A, 0))
+    br = simulate(np.repeat(start[None], A, 0), spr, contact, frames)
+    pr = positions(br, spr, contact, frames)
+    for m in np.flatnonzero(br.alive):
+        e = score(pr[:, m])
+        if e < best[0]:
+            best = (float(e), SpringParams(kappa=sp0.kappa, q_rest=spr.q_rest[m],
+                                           damping=sp0.damping),
+                    br.q[:, m], br.qd[:, m], pr[:, m])
+    base = ([pr[:, m] for m in range(keep)] if keep and br.alive[:keep].all() else None)
+    return best, base
 
 
 def simulate_clip(body: BodyModel, theta: Theta, edges: np.ndarray, fps: float, *,
@@ -528,6 +617,7 @@ def run_steps(tracks: Tracks2D, model: ModelLike, *, body_height: Optional[float
               camera_model: str = "auto", camera_smooth: float = 0.1,
               timing: str = "auto", nrsfm_options: Optional[dict] = None,
               theta_choice: str = "phase", refine: int = REFINE,
+              refine_modes: Union[str, Tuple[str, ...]] = "auto",
               integrator: str = INTEGRATOR, knn_rows: Union[str, int, None] = "auto",
               timings: Optional[Dict[str, float]] = None, info: Optional[dict] = None,
               should_cancel: Cancel = None
@@ -574,11 +664,17 @@ def run_steps(tracks: Tracks2D, model: ModelLike, *, body_height: Optional[float
     refine : int
         ``theta_choice="phase"`` only: rounds of rest-angle refinement per phase (see
         :func:`_greedy_phase_simulation`; beyond the paper).  With ``refine`` > 0 the per-phase
-        choice runs twice, without and with the refinement, and the run whose joints reproject
-        closer to the tracks (RMS pixels under the best weak-perspective camera of every frame;
-        ``info["pass_reprojection_px"]``; the whole-clip NRSfM score
-        ``info["pass_nrsfm_mpjpe"]`` when no camera fits) is kept (``info["refined"]``); 0:
-        once, without (docs/evaluation.md).
+        choice runs once without and once with each of ``refine_modes`` (in lockstep), and the
+        run whose joints reproject closest to the tracks (RMS pixels under the best
+        weak-perspective camera of every frame; ``info["pass_reprojection_px"]``; the
+        whole-clip NRSfM score ``info["pass_nrsfm_mpjpe"]`` when no camera fits) is kept
+        (``info["refined"]``, ``info["refine_mode"]``); 0: once, without
+        (docs/evaluation.md).
+    refine_modes : "auto" or tuple of {"offset", "gauss-newton"}
+        The refinements tried (:func:`_refine_round`).  ``"auto"`` (default): both
+        (:data:`REFINE_MODES`), or only ``"offset"`` for noisy tracks (the NRSfM reprojection
+        residual above :data:`NOISY_RESIDUAL`, as for ``knn_rows="auto"``): the Gauss-Newton
+        steps fit the NRSfM closely, noise included (``info["refine_modes"]``).
     integrator : {"dp5", "rosw"}
         ``"rosw"`` (default, :data:`INTEGRATOR`): the Rosenbrock-W method of
         :mod:`core.physics.rosw` (contact and joint damping implicit; beyond the paper) at
@@ -626,6 +722,12 @@ def run_steps(tracks: Tracks2D, model: ModelLike, *, body_height: Optional[float
             raise CancelledError("cancelled", path=src)
 
     _check_inputs(tracks, body_height, body_mass)
+    if not (isinstance(refine_modes, str) and refine_modes == "auto"):
+        refine_modes = tuple(refine_modes)
+    bad = [m for m in refine_modes if m not in ("offset", "gauss-newton")]
+    if refine_modes != "auto" and (bad or not refine_modes):
+        raise InvalidValueError(f"refine_modes: expected 'offset' and/or 'gauss-newton', got "
+                                f"{refine_modes!r}")
     check_integrator(integrator)
     jm = load_model(model, category)
     rtol, atol = ((jm.simulation["rtol"], jm.simulation["atol"]) if integrator == "dp5"
@@ -673,6 +775,10 @@ def run_steps(tracks: Tracks2D, model: ModelLike, *, body_height: Optional[float
         rows = knn_rows
     else:
         raise InvalidValueError(f"knn_rows must be 'auto', an integer or None, got {knn_rows!r}")
+    if refine_modes == "auto":
+        refine_modes = REFINE_MODES if rel <= NOISY_RESIDUAL else ("offset",)
+    if info is not None:
+        info["refine_modes"] = list(refine_modes)
     jm_knn = jm.with_knn_rows(rows)
     if info is not None:
         info["knn_dct_rows"] = rows
@@ -774,11 +880,19 @@ def run_steps(tracks: Tracks2D, model: ModelLike, *, body_height: Optional[float
         yield step(0.55), (f"simulation: phase by phase the closest of {len(thetas)} "
                            "candidates' springs")
         if info is not None:
-            info["refined"] = False
+            info["refined"], info["refine_mode"] = False, None
         try:
             if not thetas:
                 raise SolverError("no valid Theta candidate", frame=0)
-            passes = (0,) + ((int(refine),) if refine > 0 else ())
+            passes = (0,) + (tuple((int(refine), m) for m in refine_modes)
+                             if refine > 0 else ())
+            refined = [e for e in passes if not np.isscalar(e)]
+
+            def name_of(e) -> str:
+                if np.isscalar(e):
+                    return "candidates"
+                return "refined" if len(refined) == 1 else f"refined ({e[1]})"
+
             # pass 0: the candidates' own springs; pass 1: with refined rest angles, in
             # lockstep.  The whole clip decides (a refinement that helps one phase can spoil
             # the phases after it)
@@ -809,16 +923,17 @@ def run_steps(tracks: Tracks2D, model: ModelLike, *, body_height: Optional[float
             px = [_reprojection_px(sm, tracks) if len(sims) > 1 else np.nan
                   for _, sm, _ in sims]
             key = px if np.all(np.isfinite(px)) else [v[2][-1] for _, _, v in sims]
-            rounds_used, sim, (_, chosen, ph_scores) = sims[int(np.argmin(key))]
+            used_pass, sim, (_, chosen, ph_scores) = sims[int(np.argmin(key))]
+            rounds_used = not np.isscalar(used_pass)
             if info is not None:
-                name_of = lambda r: "refined" if r else "candidates"  # noqa: E731
-                info["refined"] = bool(rounds_used)
+                info["refined"] = rounds_used
+                info["refine_mode"] = used_pass[1] if rounds_used else None
                 info["pass_nrsfm_mpjpe"] = {name_of(r): v[2][-1] for r, _, v in sims}
                 info["pass_reprojection_px"] = {name_of(r): float(e)
                                                 for (r, _, _), e in zip(sims, px)}
             what = "per phase: " + ", ".join(labels[c] for c in chosen)
             if rounds_used:
-                what += " (rest angles refined)"
+                what += f" (rest angles refined: {used_pass[1]})"
             if mode != "real":
                 what += f" (time-warped from {F_sim} frames)"
             used = (what, fractions_to_edges(fr0, F), mode)

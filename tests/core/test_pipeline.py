@@ -299,13 +299,19 @@ def test_passes_that_kept_the_same_state_share_their_candidates_runs(synthetic, 
     np.testing.assert_array_equal(a.q, b.q)
 
 
-def test_rest_angle_refinement_undoes_a_shifted_rest_angle(synthetic):
-    """refine > 0: with the target being sequence 1's own motion and its Theta given with every
-    knee and hip rest angle shifted by 0.15 rad, the per-phase refinement moves the rest angles
-    back (most of the shift) and brings the motion much closer; stiffness and damping stay the
-    candidate's; without refinement the shifted springs are used as they are."""
+def _drain(gen):
+    """Run a generator to its end; its return value."""
+    while True:
+        try:
+            next(gen)
+        except StopIteration as stop:
+            return stop.value
+
+
+def _shifted_rest_angles(synthetic):
+    """Sequence 1's body, two phase edges, its Theta, its own centred simulated motion, the
+    knee and hip flexion DOFs, and its Theta with those rest angles shifted by 0.15 rad."""
     from core.physics import BodyModel, simulate
-    from core.pipeline import _greedy_phase_simulation
     jm, motions, thetas = synthetic
     body = BodyModel.from_motion(motions[1], 75.0)
     edges = np.array([0, S.N_FRAMES // 2, S.N_FRAMES])
@@ -318,15 +324,21 @@ def test_rest_angle_refinement_undoes_a_shifted_rest_angle(synthetic):
     shift = np.zeros_like(th.q_rest)
     shift[:, dofs] = 0.15
     shifted = replace(th, q_rest=th.q_rest + shift)
+    return body, edges, th, truth, dofs, shifted
+
+
+def test_rest_angle_refinement_undoes_a_shifted_rest_angle(synthetic):
+    """refine > 0: with the target being sequence 1's own motion and its Theta given with every
+    knee and hip rest angle shifted by 0.15 rad, the per-phase refinement moves the rest angles
+    back (most of the shift) and brings the motion much closer; stiffness and damping stay the
+    candidate's; without refinement the shifted springs are used as they are."""
+    from core.pipeline import _greedy_phase_simulation
+    body, edges, th, truth, dofs, shifted = _shifted_rest_angles(synthetic)
 
     def greedy(refine):
-        gen = _greedy_phase_simulation(body, [shifted], edges, S.FPS, truth, S.N_FRAMES,
-                                       rtol=1e-6, atol=1e-8, max_step=0.01, refine=refine)
-        while True:
-            try:
-                next(gen)
-            except StopIteration as stop:
-                return stop.value
+        return _drain(_greedy_phase_simulation(body, [shifted], edges, S.FPS, truth,
+                                               S.N_FRAMES, rtol=1e-6, atol=1e-8, max_step=0.01,
+                                               refine=refine))
 
     sim0, _, s0 = greedy(0)
     sim3, _, s3 = greedy(3)
@@ -339,18 +351,63 @@ def test_rest_angle_refinement_undoes_a_shifted_rest_angle(synthetic):
         assert left.mean() < 0.5 * 0.15, (p, left)
 
 
+def test_one_gauss_newton_round_undoes_more_of_a_shifted_rest_angle_than_the_offset_step(
+        synthetic):
+    """The same shifted Theta, one refinement round per phase, both modes in lockstep: the
+    Gauss-Newton round (finite-difference Jacobian of the joints over every rest angle)
+    brings the motion closer than the mean-offset round, and moves the shifted rest angles
+    back by most of the shift; an unknown mode is a typed error."""
+    from core.pipeline import _greedy_phase_passes
+    body, edges, th, truth, dofs, shifted = _shifted_rest_angles(synthetic)
+
+    def passes(ps):
+        return _drain(_greedy_phase_passes(body, [shifted], edges, S.FPS, truth, S.N_FRAMES,
+                                           rtol=1e-6, atol=1e-8, max_step=0.01, passes=ps))
+
+    (s0, _, sc0), (s_off, _, sc_off), (s_gn, _, sc_gn) = passes(
+        (0, (1, "offset"), (1, "gauss-newton")))
+    assert sc_gn[-1] < 0.7 * sc_off[-1] and sc_off[-1] < 0.5 * sc0[-1], (sc0, sc_off, sc_gn)
+    for p, sp in enumerate(s_gn.springs):
+        left = np.abs(sp.q_rest[dofs] - th.q_rest[p, dofs])
+        assert left.mean() < 0.3 * 0.15, (p, left)
+        np.testing.assert_array_equal(sp.kappa, shifted.kappa[p])
+    with pytest.raises(InvalidValueError, match="refinement mode"):
+        passes(((1, "newton"),))
+
+
 def test_refined_and_unrefined_runs_the_closer_in_2d_is_kept(synthetic, own_runs, monkeypatch):
     jm, motions, _ = synthetic
     tracks = own_runs[2][0]
     info = {}
     run(tracks, jm, camera_model="weak_perspective", info=info, theta_choice="phase", refine=1)
     scores, px = info["pass_nrsfm_mpjpe"], info["pass_reprojection_px"]
-    assert set(scores) == set(px) == {"candidates", "refined"}
+    names = {"candidates", "refined (offset)", "refined (gauss-newton)"}
+    assert set(scores) == set(px) == names
     assert all(np.isfinite(v) and v >= 0 for v in px.values())
-    assert info["refined"] == (px["refined"] < px["candidates"])
-    kept = "refined" if info["refined"] else "candidates"
+    kept = min(px, key=px.get)                       # the run closest in 2D
+    assert info["refined"] == (kept != "candidates")
+    assert info["refine_mode"] == (kept[9:-1] if info["refined"] else None)
     assert info["phase_nrsfm_mpjpe"][-1] == scores[kept]
     assert ("rest angles refined" in info["theta_source"]) == info["refined"]
+    # one mode: one refined pass, named "refined"
+    info1 = {}
+    run(tracks, jm, camera_model="weak_perspective", info=info1, theta_choice="phase", refine=1,
+        refine_modes=("offset",))
+    assert set(info1["pass_reprojection_px"]) == {"candidates", "refined"}
+    assert info1["pass_nrsfm_mpjpe"]["refined"] == pytest.approx(scores["refined (offset)"],
+                                                                 rel=1e-3)
+    with pytest.raises(InvalidValueError, match="refine_modes"):
+        run(tracks, jm, refine_modes=("newton",))
+    assert info["refine_modes"] == ["offset", "gauss-newton"]     # "auto", clean tracks
+    # "auto" on tracks counted as noisy: the offset step only
+    import core.pipeline as pl
+    monkeypatch.setattr(pl, "NOISY_RESIDUAL", -1.0)
+    info_n = {}
+    run(tracks, jm, camera_model="weak_perspective", info=info_n, theta_choice="phase",
+        refine=1)
+    assert info_n["refine_modes"] == ["offset"]
+    assert set(info_n["pass_reprojection_px"]) == {"candidates", "refined"}
+    monkeypatch.undo()
     info0 = {}
     run(tracks, jm, camera_model="weak_perspective", info=info0, theta_choice="phase", refine=0)
     assert set(info0["pass_nrsfm_mpjpe"]) == {"candidates"} and not info0["refined"]
@@ -358,12 +415,11 @@ def test_refined_and_unrefined_runs_the_closer_in_2d_is_kept(synthetic, own_runs
     assert info0["pass_nrsfm_mpjpe"]["candidates"] == pytest.approx(scores["candidates"],
                                                                     rel=1e-3)
     # no camera fits: the whole-clip NRSfM score decides
-    import core.pipeline as pl
     monkeypatch.setattr(pl, "_reprojection_px", lambda sim, tr: float("nan"))
     info2 = {}
     run(tracks, jm, camera_model="weak_perspective", info=info2, theta_choice="phase", refine=1)
     s2 = info2["pass_nrsfm_mpjpe"]
-    assert info2["refined"] == (s2["refined"] < s2["candidates"])
+    assert info2["refined"] == (min(s2, key=s2.get) != "candidates")
     assert info2["phase_nrsfm_mpjpe"][-1] == min(s2.values())
 
 

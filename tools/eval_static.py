@@ -1,0 +1,102 @@
+"""The full-pipeline evaluation's static-camera runs alone: final 3D error per held-out sequence.
+
+    .venv/bin/python tools/eval_static.py --category walking --sequences 0-7 [--refine-mode auto]
+    .venv/bin/python tools/eval_static.py --category walking --sequences 10,13,16 --noise 0.2
+
+The same fold (the sequence's whole clip left out of the joint model and its NRSfM base poses),
+static camera (seed 0), body height and metric as ``core.evaluation_pipeline``'s static runs,
+through its own helpers, without the sweeps, moving cameras, subject01, E_lv and timing, so
+that a change of the inference can be measured in minutes.  ``--noise`` adds the harness's
+Gaussian 2D noise (a fraction of the projected body height, its random draw).  The sequence
+indices are those of the harness's test list (``_test_sequences``): with ``--max-sequences 8``
+the harness evaluates 0-7; the walking dev set used to choose inference variants is
+10,13,16,19,22,25,28 (docs/evaluation.md).  Prints one line per sequence and the mean; with
+``--json`` writes them too.
+"""
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+
+ROOT = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(ROOT))
+
+from core import evaluation_pipeline as ep  # noqa: E402
+from core import skeleton as sk  # noqa: E402
+from core.jointmodel import JointModel  # noqa: E402
+from core.nrsfm.synthetic import project  # noqa: E402
+from core.pipeline import run  # noqa: E402
+from core.train import leave_out, load_clips  # noqa: E402
+
+MODES = {"auto": "auto", "offset": ("offset",), "gauss-newton": ("gauss-newton",),
+         "both": ("offset", "gauss-newton")}
+
+
+def _indices(text: str) -> list:
+    out = []
+    for part in text.split(","):
+        a, _, b = part.partition("-")
+        out.extend(range(int(a), int(b) + 1) if b else [int(a)])
+    return out
+
+
+def main(argv=None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
+    ap.add_argument("--category", required=True)
+    ap.add_argument("--model", help="joint model folder (default sample_data/models/<category>)")
+    ap.add_argument("--data", type=Path, help="mocap folder (default sample_data/mocap/<category>)")
+    ap.add_argument("--sequences", default="0-7", help="test-list indices, e.g. 0-7 or 10,13")
+    ap.add_argument("--refine-mode", choices=tuple(MODES), default="auto")
+    ap.add_argument("--refine", type=int, default=1)
+    ap.add_argument("--noise", type=float, default=0.0, help="2D noise, fraction of body height")
+    ap.add_argument("--json", type=Path, help="write the rows and the mean here")
+    args = ap.parse_args(argv)
+    model = args.model or str(ROOT / "sample_data" / "models" / args.category)
+    data = args.data or ROOT / "sample_data" / "mocap" / args.category
+    jm = JointModel.load(model, category=args.category)
+    clips = load_clips(sorted(p for p in data.iterdir() if p.suffix.lower() in ep.MOTION_SUFFIXES))
+    tests = ep._test_sequences(jm, clips, False)
+    rows = []
+    for k in _indices(args.sequences):
+        seq = tests[k]
+        fold = leave_out(jm, clips, [seq.clip])
+        pos = seq.positions
+        path = ep._camera(pos.mean(axis=1), np.random.default_rng([0, seq.index, 0]),
+                          moving=False)
+        kw = {}
+        if args.noise:
+            z_extent = float(np.nanmax(pos[..., 2]) - np.nanmin(pos[..., 2]))
+            kw = dict(rng=np.random.default_rng([0, seq.index, 11,
+                                                 int(round(args.noise * 1000)), 1]),
+                      noise_px=args.noise * z_extent * float(np.mean(path.scales)))
+        tracks, _ = project(pos, sk.JOINTS, path, fps=seq.fps, image_size=ep.IMAGE_SIZE,
+                            source=seq.label, **kw)
+        info, tim = {}, {}
+        c0 = time.process_time()
+        res = run(tracks, fold, body_height=ep._height_of(pos), body_mass=jm.body_mass,
+                  refine=args.refine, refine_modes=MODES[args.refine_mode], info=info,
+                  timings=tim)
+        e = ep.final_errors(res.positions, pos)
+        row = {"sequence": seq.label, "index": k, "paper": e["paper"], "mpjpe": e["mpjpe"],
+               "refine_mode": info.get("refine_mode"), "cpu_s": time.process_time() - c0,
+               "simulation_cpu_s": tim.get("simulation_cpu")}
+        rows.append(row)
+        print(f"{seq.label:24s} final {e['paper']:.3f} m  MPJPE {e['mpjpe']:.3f} m  "
+              f"kept: {row['refine_mode'] or 'unrefined'}  simulation {tim['simulation_cpu']:.1f} s"
+              " CPU", flush=True)
+    mean = {k: float(np.mean([r[k] for r in rows])) for k in ("paper", "mpjpe")}
+    print(f"MEAN ({len(rows)}) final {mean['paper']:.3f} m  MPJPE {mean['mpjpe']:.3f} m")
+    if args.json:
+        args.json.write_text(json.dumps({"settings": vars(args) | {"json": str(args.json),
+                                                                   "data": str(data)},
+                                         "rows": rows, "mean": mean}, indent=1, default=str))
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
