@@ -175,6 +175,11 @@ def build_parser() -> argparse.ArgumentParser:
                     help="rounds of rest-angle refinement per phase against the clip's NRSfM "
                          "(theta-choice phase; 0: off; default: "
                          "core.pipeline.REFINE)")
+    ap.add_argument("--refine-mode", choices=("auto", "offset", "gauss-newton", "both"),
+                    help="the refinement tried next to the unrefined run: offset (mean "
+                         "joint-angle offset; fastest), gauss-newton (Jacobian of the joints "
+                         "over the rest angles), both (the run closest in 2D is kept) or auto "
+                         "(default: both, offset only for noisy tracks)")
     ap.add_argument("--integrator", choices=("rosw", "dp5"),
                     help="integrator of the simulation: rosw (default: Rosenbrock-W, damping "
                          "implicit, about 2x faster) or dp5 (Dormand-Prince 5, the paper's)")
@@ -770,6 +775,8 @@ def run(args: argparse.Namespace) -> dict:
     model = args.model
     jm = pipeline.load_model(model)
     extra = {} if args.refine is None else {"refine": args.refine}
+    if args.refine_mode is not None:
+        extra["refine_modes"] = pipeline.REFINE_MODE_CHOICES[args.refine_mode]
     if args.integrator is not None:
         extra["integrator"] = args.integrator
     extra["knn_rows"] = pipeline.parse_knn_rows(args.knn_rows)
@@ -879,7 +886,8 @@ def run(args: argparse.Namespace) -> dict:
             camera_residual_px=s.get("camera_residual_px"),
             neighbours=info.get("neighbour_clips"),
             neighbour_distances=info.get("neighbour_distances"),
-            theta_source=info.get("theta_source"), timing=info.get("timing")),
+            theta_source=info.get("theta_source"), timing=info.get("timing"),
+            refine_modes=info.get("refine_modes"), refine_mode=info.get("refine_mode")),
         warnings=warnings,
         scene=dict(collection=coll.name, render_collection=render_coll.name,
                    body=body.name, lights=[o.name for o in lights],

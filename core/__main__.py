@@ -28,10 +28,6 @@ from typing import List, Optional, Sequence
 
 from .errors import MonoKineticsError
 
-#: ``run --refine-mode``: the refinements tried (``core.pipeline.run_steps(refine_modes=...)``)
-REFINE_MODE_CHOICES = {"auto": "auto", "offset": ("offset",),
-                       "gauss-newton": ("gauss-newton",), "both": ("offset", "gauss-newton")}
-
 __all__ = ["main", "write_plots"]
 
 
@@ -97,6 +93,7 @@ def _run(args: argparse.Namespace) -> int:
 
     extra = {} if args.refine is None else {"refine": args.refine}
     if args.refine_mode is not None:
+        from .pipeline import REFINE_MODE_CHOICES
         extra["refine_modes"] = REFINE_MODE_CHOICES[args.refine_mode]
     if args.integrator is not None:
         extra["integrator"] = args.integrator
@@ -267,7 +264,7 @@ def main(argv: Optional[Sequence[str]] = None) -> int:
                     help="rounds of rest-angle refinement per phase against the clip's NRSfM "
                          "(theta-choice phase; 0: off; default: "
                          "core.pipeline.REFINE)")
-    rn.add_argument("--refine-mode", choices=tuple(REFINE_MODE_CHOICES),
+    rn.add_argument("--refine-mode", choices=("auto", "offset", "gauss-newton", "both"),
                     help="the refinement tried next to the unrefined run: offset (mean "
                          "joint-angle offset), gauss-newton (Jacobian of the joints over the "
                          "rest angles), both (the run closest in 2D is kept) or auto "

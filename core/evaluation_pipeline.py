@@ -103,7 +103,7 @@ from .metrics import _kabsch, mpjpe, rigid_align, sequence_errors
 from .nrsfm.solver import reconstruct
 from .nrsfm.synthetic import CameraPath as SynthCameraPath
 from .nrsfm.synthetic import project, random_camera_path
-from .pipeline import INTEGRATOR, REFINE
+from .pipeline import INTEGRATOR, REFINE, REFINE_MODE_CHOICES
 from .physics.model import BodyModel, mean_bone_lengths
 from .types import Motion3D
 
@@ -1232,7 +1232,7 @@ def main(argv: Optional[Sequence[str]] = None) -> int:
     ap.add_argument("--refine", type=int, default=PipelineEvalSettings.refine, metavar="N",
                     help="rounds of rest-angle refinement per phase (0: off; default "
                          "%(default)s)")
-    ap.add_argument("--refine-mode", choices=("auto", "offset", "gauss-newton", "both"),
+    ap.add_argument("--refine-mode", choices=tuple(REFINE_MODE_CHOICES),
                     default="auto", help="refinement(s) tried next to the unrefined run "
                                          "(default %(default)s: both, offset only for noisy "
                                          "tracks)")
@@ -1258,8 +1258,7 @@ def main(argv: Optional[Sequence[str]] = None) -> int:
         clips = load_clips(files)
         kw = dict(seeds=tuple(int(s) for s in args.seeds.split(",") if s.strip()),
                   theta_choice=args.theta_choice, refine=args.refine,
-                  refine_modes={"auto": "auto", "both": ("offset", "gauss-newton")}.get(
-                      args.refine_mode, (args.refine_mode,)),
+                  refine_modes=REFINE_MODE_CHOICES[args.refine_mode],
                   integrator=args.integrator, body_height=args.body_height, include_synthetic=args.include_synthetic)
         if args.quick:
             st = PipelineEvalSettings.quick(**kw)

@@ -101,6 +101,9 @@ REFINE_MODE = "gauss-newton"
 #: clean tracks (modes as :data:`REFINE_MODE`; noisy tracks: the offset step only); the run
 #: whose joints reproject closest to the tracks is kept.
 REFINE_MODES = ("offset", "gauss-newton")
+#: The command lines' ``--refine-mode`` names -> ``run_steps(refine_modes=...)``.
+REFINE_MODE_CHOICES = {"auto": "auto", "offset": ("offset",),
+                       "gauss-newton": ("gauss-newton",), "both": REFINE_MODES}
 #: Gauss-Newton refinement: rest-angle difference of the Jacobian columns (rad), the
 #: Levenberg-Marquardt dampings tried (times the mean diagonal of J^T J), the largest step (rad).
 REFINE_FD_STEP = 0.03

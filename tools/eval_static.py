@@ -30,11 +30,10 @@ from core import evaluation_pipeline as ep  # noqa: E402
 from core import skeleton as sk  # noqa: E402
 from core.jointmodel import JointModel  # noqa: E402
 from core.nrsfm.synthetic import project  # noqa: E402
+from core.pipeline import REFINE_MODE_CHOICES as MODES  # noqa: E402
 from core.pipeline import run  # noqa: E402
 from core.train import leave_out, load_clips  # noqa: E402
 
-MODES = {"auto": "auto", "offset": ("offset",), "gauss-newton": ("gauss-newton",),
-         "both": ("offset", "gauss-newton")}
 
 
 def _indices(text: str) -> list:

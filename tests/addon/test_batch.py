@@ -149,13 +149,17 @@ def test_workbench_render_shows_the_skeleton(inspected):
 
 
 def test_blender_style_arguments_side_view_and_mp4(blender_cmd, tmp_path):
-    """``-- ARGS`` (as ``blender -b --python addon/batch.py -- ARGS``): side view, mp4 only."""
+    """``-- ARGS`` (as ``blender -b --python addon/batch.py -- ARGS``): side view, mp4 only,
+    the offset refinement only."""
     out = tmp_path / "out"
     proc = run_batch(blender_cmd, ["--"] + job_args(out, "--view", "side", "--render", "mp4",
-                                                    "--resolution", "160x96"), tmp_path)
+                                                    "--resolution", "160x96",
+                                                    "--refine-mode", "offset"), tmp_path)
     assert proc.returncode == 0, f"batch failed:\n{proc.stdout[-3000:]}\n{proc.stderr[-3000:]}"
     s = json.loads((out / "summary.json").read_text())
     assert s["scene"]["view"] == "side" and s["scene"]["camera"] == "MonoKinetics side camera"
+    assert s["result"]["refine_modes"] == ["offset"]
+    assert s["result"]["refine_mode"] in (None, "offset")
     assert "png" not in s["files"] and not (out / "render.png").exists()
     mp4 = out / "render.mp4"
     data = mp4.read_bytes()
