@@ -89,7 +89,7 @@ import sys
 import time
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
-from typing import Callable, Dict, List, Optional, Sequence, Tuple
+from typing import Callable, Dict, List, Optional, Sequence, Tuple, Union
 
 import numpy as np
 
@@ -186,7 +186,7 @@ class PipelineEvalSettings:
     timing_repeats: int = 3
     theta_choice: str = "phase"
     refine: int = REFINE
-    refine_modes: object = "auto"
+    refine_modes: Union[str, Tuple[str, ...]] = "auto"
     integrator: str = INTEGRATOR
     run_timeout_s: Optional[float] = 300.0
 
@@ -321,6 +321,26 @@ def _height_of(pos: np.ndarray) -> float:
 # ----------------------------------------------------------------------------------------------
 # one pipeline run
 # ----------------------------------------------------------------------------------------------
+def _static_tracks(seq: "_TestSeq", seed: int, kind: Optional[str] = None, level: float = 0.0):
+    """``(tracks, truth_cam, path)``: the sequence seen by its static camera of ``seed``, with
+    the sweep's 2D noise (``kind="noise"``: ``level`` times the projected body height) or
+    occlusion (``kind="occlusion"``) and its own random draw, or clean (``kind=None``)."""
+    pos = seq.positions
+    path = _camera(pos.mean(axis=1), np.random.default_rng([seed, seq.index, 0]), moving=False)
+    kw = {}
+    if kind is not None:
+        kw["rng"] = np.random.default_rng([seed, seq.index, 11, int(round(level * 1000)),
+                                           int(kind == "noise")])
+        if kind == "noise":
+            z_extent = float(np.nanmax(pos[..., 2]) - np.nanmin(pos[..., 2]))
+            kw["noise_px"] = level * z_extent * float(np.mean(path.scales))
+        else:
+            kw["occlusion"] = level
+    tracks, truth_cam = project(pos, sk.JOINTS, path, fps=seq.fps, image_size=IMAGE_SIZE,
+                                source=seq.label, **kw)
+    return tracks, truth_cam, path
+
+
 def _camera(centres: np.ndarray, rng: np.random.Generator, moving: bool) -> SynthCameraPath:
     return random_camera_path(centres, rng, moving=moving,
                               focal_px=nominal_focal_px(IMAGE_SIZE), image_size=IMAGE_SIZE)
@@ -937,7 +957,6 @@ def run_pipeline_evaluation(jm: JointModel, clips, settings: Optional[PipelineEv
         fold = folds[seq.clip]
         pos = seq.positions
         centres = pos.mean(axis=1)
-        z_extent = float(np.nanmax(pos[..., 2]) - np.nanmin(pos[..., 2]))
         height = _height_of(pos) if st.body_height == "truth" else None
         fit_err = (jm.sequences[seq.index].get("fit") or {}).get("mean_joint_error_m")
         row = {"clip": seq.clip, "frames": [seq.start, seq.stop], "fps": seq.fps,
@@ -945,10 +964,7 @@ def run_pipeline_evaluation(jm: JointModel, clips, settings: Optional[PipelineEv
                "training_fit_mean_joint_error_m": fit_err, "static": []}
         kw = dict(body_height=height, body_mass=mass, st=st, outer_cancel=should_cancel)
         for seed in st.seeds:
-            rng = np.random.default_rng([seed, seq.index, 0])
-            path = _camera(centres, rng, moving=False)
-            tracks, truth_cam = project(pos, sk.JOINTS, path, fps=seq.fps,
-                                        image_size=IMAGE_SIZE, source=seq.label)
+            tracks, truth_cam, path = _static_tracks(seq, seed)
             m, res = _run_one(tracks, pos, truth_cam, fold, cam_path=path, keep=True, **kw)
             tick(f"{seq.label}: static camera, seed {seed}")
             static.append(m)
@@ -963,15 +979,9 @@ def run_pipeline_evaluation(jm: JointModel, clips, settings: Optional[PipelineEv
                 vgrf_curves.append(res.foot_forces[:, 0, 2] / (mass * G) * 100.0)
                 if keep_examples and "sequence" not in examples:
                     examples["sequence"] = dict(label=seq.label, result=res, truth=pos)
-            px_per_m = float(np.mean(path.scales))
             for kind, levels in (("noise", levels_n), ("occlusion", levels_o)):
                 for lv in levels:
-                    r = np.random.default_rng([seed, seq.index, 11, int(round(lv * 1000)),
-                                               int(kind == "noise")])
-                    pk = (dict(noise_px=lv * z_extent * px_per_m) if kind == "noise"
-                          else dict(occlusion=lv))
-                    tracks, truth_cam = project(pos, sk.JOINTS, path, fps=seq.fps, rng=r,
-                                                image_size=IMAGE_SIZE, source=seq.label, **pk)
+                    tracks, truth_cam, _ = _static_tracks(seq, seed, kind, lv)
                     m, _ = _run_one(tracks, pos, truth_cam, fold, **kw)
                     sweeps[kind][lv].append(m)
                     tick(f"{seq.label}: {kind} {100 * lv:.0f} %, seed {seed}")

@@ -61,17 +61,23 @@ def _kabsch(a: np.ndarray, b: np.ndarray) -> np.ndarray:
     return u @ np.diag([1.0, 1.0, d]) @ vt
 
 
+def rigid_fit(pred: np.ndarray, gt: np.ndarray) -> Tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """``(ca, rot, cb)``: the one proper rotation + translation, ``(x - ca) @ rot.T + cb``, that
+    best fits ``pred`` onto ``gt`` over all frames (joints missing in either are ignored)."""
+    pred, gt, ok = _pair(pred, gt)
+    a = pred[ok].reshape(-1, 3)
+    b = gt[ok].reshape(-1, 3)
+    ca, cb = a.mean(axis=0), b.mean(axis=0)
+    return ca, _kabsch(a - ca, b - cb), cb
+
+
 def rigid_align(pred: np.ndarray, gt: np.ndarray) -> np.ndarray:
     """``pred`` moved by the one rotation + translation that best fits ``gt`` over all frames.
 
     The rotation is proper (a reflection is never used) and there is no scaling.
     """
-    pred, gt, ok = _pair(pred, gt)
-    a = pred[ok].reshape(-1, 3)
-    b = gt[ok].reshape(-1, 3)
-    ca, cb = a.mean(axis=0), b.mean(axis=0)
-    rot = _kabsch(a - ca, b - cb)
-    return (pred - ca) @ rot.T + cb
+    ca, rot, cb = rigid_fit(pred, gt)
+    return (np.asarray(pred, dtype=float) - ca) @ rot.T + cb
 
 
 def procrustes_align_frames(pred: np.ndarray, gt: np.ndarray) -> np.ndarray:

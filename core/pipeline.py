@@ -70,7 +70,7 @@ from .camera import recover_camera_path
 from .errors import (CancelledError, InvalidValueError, ModelFileError, MonoKineticsError,
                      ShapeError, SolverError)
 from .jointmodel import JointModel, fractions_to_edges, stature, theta_layout
-from .metrics import mpjpe, rigid_align, sequence_errors
+from .metrics import mpjpe, rigid_align, rigid_fit, sequence_errors
 from .nrsfm.solver import Reconstruction, reconstruct
 from .physics.fit import UPPER, Theta
 from .physics.kinematics import contact_positions
@@ -233,16 +233,20 @@ def _greedy_phase_passes(body: BodyModel, thetas: List[Theta], edges: np.ndarray
                         for j in range(flat.shape[1])], axis=1).reshape(F, *rough_c.shape[1:])
 
     sets = [th.springs() for th in thetas]
+    passes = [(int(e), REFINE_MODE) if np.isscalar(e) else (int(e[0]), str(e[1]))
+              for e in passes]
+    bad = [m for r, m in passes if r > 0 and m not in REFINE_MODES]
+    if bad:
+        raise InvalidValueError(f"unknown refinement mode {bad[0]!r}")
     q_tgt = None
-    if any((e if np.isscalar(e) else e[0]) > 0 for e in passes):
+    if any(r > 0 for r, _ in passes):
         # the rough reconstruction's joint angles (only the internal ones are used)
         from .physics.ik import inverse_kinematics
         q_tgt = inverse_kinematics(body, ref_all, sk.JOINTS, missing="skip").q
 
     class _Pass:
-        def __init__(self, entry) -> None:
-            self.rounds, self.mode = ((entry, REFINE_MODE) if np.isscalar(entry)
-                                      else (int(entry[0]), str(entry[1])))
+        def __init__(self, rounds: int, mode: str) -> None:
+            self.rounds, self.mode = rounds, mode
             self.q = np.empty((F, sk.N_DOF))
             self.qd = np.empty((F, sk.N_DOF))
             self.chosen: List[int] = []
@@ -252,7 +256,7 @@ def _greedy_phase_passes(body: BodyModel, thetas: List[Theta], edges: np.ndarray
             self.y: Optional[np.ndarray] = None
             self.failed: Optional[SolverError] = None
 
-    runs = [_Pass(e) for e in passes]
+    runs = [_Pass(r, m) for r, m in passes]
     contact = None
     cts = [th.contact(0.0) for th in thetas]
 
@@ -390,8 +394,6 @@ def _refine_round(best: tuple, start: np.ndarray, contact, frames: np.ndarray,
     nq = sp0.q_rest.shape[-1]
     delta = np.mean(q_tgt[frames, 6:] - best[2][:, 6:], axis=0)
     trials = [sp0.q_rest[None] + REFINE_STEPS[:, None] * delta[None]]
-    if mode not in ("offset", "gauss-newton"):
-        raise InvalidValueError(f"unknown refinement mode {mode!r}")
     gn = mode == "gauss-newton"
     if gn:
         trials = [sp0.q_rest[None], sp0.q_rest[None] + REFINE_FD_STEP * np.eye(nq)] + trials
@@ -406,13 +408,8 @@ def _refine_round(best: tuple, start: np.ndarray, contact, frames: np.ndarray,
     def centred(p):
         return p - p.mean(axis=-2, keepdims=True)
 
-    done = centred(np.concatenate([before_p, base[0]]))
-    ok = np.isfinite(ref).all(axis=-1)
-    A_, B_ = done[ok], ref[ok]
-    ca, cb = A_.mean(axis=0), B_.mean(axis=0)
-    from .metrics import _kabsch
-    rot = _kabsch(A_ - ca, B_ - cb)
-    okp = ok[a:]
+    ca, rot, cb = rigid_fit(centred(np.concatenate([before_p, base[0]])), ref)
+    okp = np.isfinite(refp).all(axis=-1)
 
     def resid(p):
         return (((centred(p) - ca) @ rot.T + cb - refp)[okp]).ravel()
@@ -429,17 +426,17 @@ def _refine_round(best: tuple, start: np.ndarray, contact, frames: np.ndarray,
             d *= REFINE_MAX_STEP / big
         steps.append(sp0.q_rest + d)
     return _refine_trials(best, np.stack(steps), start, contact, frames, score, simulate,
-                          positions, springs0=sp0)[0]
+                          positions)[0]
 
 
 def _refine_trials(best, q_rest, start, contact, frames, score, simulate, positions, *,
-                   keep: int = 0, springs0=None):
-    """Simulate the phase from ``start`` with the rest angles ``q_rest`` (A, 23) (the other
-    spring parameters those of ``springs0``, default ``best``'s) and keep the closest of
-    ``best`` and the trials; returns ``(best, base)``, ``base`` the joint positions of the first
-    ``keep`` trials (None when ``keep`` is 0 or one of them diverged)."""
+                   keep: int = 0):
+    """Simulate the phase from ``start`` with the rest angles ``q_rest`` (A, 23) (stiffness and
+    damping: ``best``'s, the same for every trial) and keep the closest of ``best`` and the
+    trials; returns ``(best, base)``, ``base`` the joint positions of the first ``keep`` trials
+    (None when ``keep`` is 0 or one of them diverged)."""
     from .physics.forces import SpringParams
-    sp0 = springs0 if springs0 is not None else best[1]
+    sp0 = best[1]
     A = len(q_rest)
     spr = SpringParams(kappa=np.repeat(sp0.kappa[None], A, 0), q_rest=q_rest,
                        damping=np.repeat(sp0.damping[None], A, 0))
@@ -727,7 +724,7 @@ def run_steps(tracks: Tracks2D, model: ModelLike, *, body_height: Optional[float
     _check_inputs(tracks, body_height, body_mass)
     if not (isinstance(refine_modes, str) and refine_modes == "auto"):
         refine_modes = tuple(refine_modes)
-    bad = [m for m in refine_modes if m not in ("offset", "gauss-newton")]
+    bad = [m for m in refine_modes if m not in REFINE_MODES]
     if refine_modes != "auto" and (bad or not refine_modes):
         raise InvalidValueError(f"refine_modes: expected 'offset' and/or 'gauss-newton', got "
                                 f"{refine_modes!r}")

@@ -27,9 +27,7 @@ ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
 from core import evaluation_pipeline as ep  # noqa: E402
-from core import skeleton as sk  # noqa: E402
 from core.jointmodel import JointModel  # noqa: E402
-from core.nrsfm.synthetic import project  # noqa: E402
 from core.pipeline import REFINE_MODE_CHOICES as MODES  # noqa: E402
 from core.pipeline import run  # noqa: E402
 from core.train import leave_out, load_clips  # noqa: E402
@@ -65,16 +63,7 @@ def main(argv=None) -> int:
         seq = tests[k]
         fold = leave_out(jm, clips, [seq.clip])
         pos = seq.positions
-        path = ep._camera(pos.mean(axis=1), np.random.default_rng([0, seq.index, 0]),
-                          moving=False)
-        kw = {}
-        if args.noise:
-            z_extent = float(np.nanmax(pos[..., 2]) - np.nanmin(pos[..., 2]))
-            kw = dict(rng=np.random.default_rng([0, seq.index, 11,
-                                                 int(round(args.noise * 1000)), 1]),
-                      noise_px=args.noise * z_extent * float(np.mean(path.scales)))
-        tracks, _ = project(pos, sk.JOINTS, path, fps=seq.fps, image_size=ep.IMAGE_SIZE,
-                            source=seq.label, **kw)
+        tracks, _, _ = ep._static_tracks(seq, 0, "noise" if args.noise else None, args.noise)
         info, tim = {}, {}
         c0 = time.process_time()
         res = run(tracks, fold, body_height=ep._height_of(pos), body_mass=jm.body_mass,
