@@ -480,7 +480,7 @@ def prepare_run(context, filepath: str = "") -> RunJob:
     preferences); touches nothing in the scene.  Raises :class:`core.errors.MonoKineticsError`
     or ``OSError`` (the operators report them)."""
     from ..core.errors import InputFormatError, ModelFileError
-    from ..core.pipeline import load_model
+    from ..core.pipeline import REFINE_MODE_CHOICES, load_model
     from .convert import short_name
 
     scene = context.scene
@@ -505,7 +505,8 @@ def prepare_run(context, filepath: str = "") -> RunJob:
     options = dict(body_height=float(props.effective("body_height")),
                    body_mass=float(props.effective("body_mass")),
                    camera_model=props.camera_model, theta_choice=props.theta_choice,
-                   refine=int(props.refine), integrator=props.integrator)
+                   refine=int(props.refine), refine_modes=REFINE_MODE_CHOICES[props.refine_mode],
+                   integrator=props.integrator)
     return RunJob(tracks=tracks, model=model, model_label=label, options=options,
                   settings=settings, name=name, key=RUN_KEY_PREFIX + source,
                   given=filepath, notes=notes)
@@ -528,6 +529,8 @@ def finish_run(context, job: RunJob):
     physics = job.info.get("theta_source")
     props.run_info = (f"{job.model_label}; nearest training clips: {', '.join(clips) or 'n/a'}; "
                       + (f"physics: {physics}; " if physics else "")
+                      + (f"refinement kept: {job.info.get('refine_mode') or 'none'}; "
+                         if "refined" in job.info and job.options.get("refine") else "")
                       + f"{job.timings.get('total', float('nan')):.1f} s")
     return coll
 

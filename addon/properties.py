@@ -48,6 +48,20 @@ INTEGRATOR_ITEMS = (
      "The paper's explicit integrator, as in training (slower: the stiff contact holds its "
      "steps below 0.5 ms)"),
 )
+#: ``core.pipeline.REFINE_MODE_CHOICES``'s names (not imported at enable time).
+REFINE_MODE_ITEMS = (
+    ('auto', "Auto",
+     "Both refinements on clean tracks, the offset one only on noisy tracks (NRSfM residual "
+     "above 5 %), where the Gauss-Newton steps fit the noise"),
+    ('offset', "Offset (Fast)",
+     "Shift the rest angles by the phase's mean joint-angle offset from the NRSfM "
+     "(about 2x the simulation time)"),
+    ('gauss-newton', "Gauss-Newton",
+     "Damped Gauss-Newton steps on the rest angles, from a finite-difference Jacobian "
+     "simulated in one batch"),
+    ('both', "Both", "The offset and the Gauss-Newton refinements, whatever the tracks' noise "
+                     "(about 3x the simulation time)"),
+)
 THETA_ITEMS = (
     ('phase', "Closest per Phase",
      "Per motion phase, the springs of the k-NN regression or of a neighbour, whichever keeps "
@@ -152,8 +166,14 @@ class MONOKINETICS_PG_scene(bpy.types.PropertyGroup):
                      "NRSfM reconstruction (Physical Parameters 'per phase' only; 0: off). "
                      "The run with and the run without it are compared against the tracks "
                      "and the closer is kept. "
-                     "About doubles the simulation time"),
+                     "2-3x the simulation time (see Refinement)"),
         default=1, min=0, max=5,   # core.pipeline.REFINE (not imported at enable time)
+    )
+    refine_mode: EnumProperty(
+        name="Refinement",
+        description=("How the rest angles are refined; each refinement is a run of its own, "
+                     "and the run closest to the tracks in 2D is kept"),
+        items=REFINE_MODE_ITEMS, default='auto',
     )
     integrator: EnumProperty(
         name="Integrator",

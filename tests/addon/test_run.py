@@ -344,6 +344,12 @@ def test_run_bakes_one_collection(scenario, inputs):
     # ... and "k-NN Regression (Paper)" runs the paper's rule
     assert scenario["first_rule_return"] == ["FINISHED"]
     assert "physics: k-NN regression" in scenario["first_rule_run_info"]
+    assert "refinement kept: " not in scenario["first_rule_run_info"]
+    # the Refinement setting reaches the pipeline (default 'auto', as `expected` ran it)
+    assert "refinement kept: " in scenario["run_info_after_run"]
+    assert scenario["refine_mode_options"] == {
+        "offset": ["offset"], "gauss-newton": ["gauss-newton"],
+        "both": ["offset", "gauss-newton"], "auto": "auto"}
     assert scenario["props_after_run"] == pytest.approx(dict(
         body_height=1.82, body_mass=81.0, model="lifting", grf_scale=800.0,
         torque_scale=400.0))

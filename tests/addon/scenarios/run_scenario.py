@@ -528,6 +528,14 @@ def main_mode() -> None:
     result["first_rule_run_info"] = pg.run_info
     pg.theta_choice = 'phase'
 
+    step("refine_mode")
+    modes = {}
+    for name in ('offset', 'gauss-newton', 'both', 'auto'):
+        pg.refine_mode = name
+        modes[name] = mod("addon.operators").prepare_run(bpy.context).options["refine_modes"]
+    result["refine_mode_options"] = {k: list(v) if not isinstance(v, str) else v
+                                     for k, v in modes.items()}
+
     step("disable")
     bpy.ops.preferences.addon_disable(module=MODULE)
     result["after_disable"] = {n: hasattr(bpy.types, n) for n in (
