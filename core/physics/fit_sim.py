@@ -21,7 +21,7 @@ one common discretisation and its differences are smooth in the parameters.
 from __future__ import annotations
 
 import re
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from typing import Callable, Optional, Sequence
 
 import numpy as np
@@ -99,7 +99,7 @@ class _Parker:
     def __init__(self, dead: np.ndarray) -> None:
         self.dead = dead
         self.parked: dict = {}
-        self.streak = np.zeros(dead.size, int)
+        self.streak = (-1, 0)            # (member, accepted steps in a row it alone limited)
 
     def __call__(self, t: float, y: np.ndarray, err_m: np.ndarray):
         live = ~self.dead
@@ -109,14 +109,13 @@ class _Parker:
         m = int(np.argmax(e))
         second = float(np.max(np.delete(e, m)))
         hit = np.isfinite(e[m]) and e[m] > PARK_RATIO * max(second, 1e-300)
-        keep = self.streak[m] + 1 if hit else 0
-        self.streak[:] = 0
-        self.streak[m] = keep
+        keep = (self.streak[1] + 1 if self.streak[0] == m else 1) if hit else 0
+        self.streak = (m, keep)
         if keep < PARK_STEPS:
             return None
         self.parked[m] = (float(t), y[m].copy())
         self.dead[m] = True
-        self.streak[m] = 0
+        self.streak = (-1, 0)
         return [m]
 
 
@@ -134,7 +133,6 @@ def _unpark(parker: _Parker, Y: np.ndarray, times: np.ndarray, model: BodyModel,
             died_at: np.ndarray, kw: dict) -> None:
     """Integrate the parked members on their own from where they were parked (grouped by
     that time) and write their states into ``Y`` (len(times), B, 58)."""
-    import dataclasses
     by_time: dict = {}
     for m, (tp, ym) in parker.parked.items():
         by_time.setdefault(tp, []).append((m, ym))
@@ -146,7 +144,7 @@ def _unpark(parker: _Parker, Y: np.ndarray, times: np.ndarray, model: BodyModel,
             continue
         sub_sp = SpringParams(kappa=_rows(sp.kappa, idx, 2), q_rest=_rows(sp.q_rest, idx, 2),
                               damping=_rows(sp.damping, idx, 2))
-        sub_ct = None if contact is None else dataclasses.replace(
+        sub_ct = None if contact is None else replace(
             contact, **{a: _rows(getattr(contact, a), idx, 1)
                         for a in ("kappa_v", "d_v", "d_h")})
         sub = simulate_batch(model, np.stack([ym for _, ym in members]), times[later],
