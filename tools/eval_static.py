@@ -10,8 +10,10 @@ that a change of the inference can be measured in minutes.  ``--noise`` adds the
 Gaussian 2D noise (a fraction of the projected body height, its random draw).  The sequence
 indices are those of the harness's test list (``_test_sequences``): with ``--max-sequences 8``
 the harness evaluates 0-7; the walking dev set used to choose inference variants is
-10,13,16,19,22,25,28 (docs/evaluation.md).  Prints one line per sequence and the mean; with
-``--json`` writes them too.
+10,13,16,19,22,25,28 (docs/evaluation.md).  The test list (and the cameras, seeded by the
+index) is the model's own sequence list; ``--tests-from MODEL`` takes another model's, so that
+a retrained model is compared with the bundled one on the same runs.  Prints one line per
+sequence and the mean; with ``--json`` writes them too.
 """
 from __future__ import annotations
 
@@ -46,6 +48,9 @@ def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     ap.add_argument("--category", required=True)
     ap.add_argument("--model", help="joint model folder (default sample_data/models/<category>)")
+    ap.add_argument("--tests-from", metavar="MODEL",
+                    help="joint model whose sequence list (and so camera seeds) defines the test "
+                         "sequences (default: --model); compares two models on the same runs")
     ap.add_argument("--data", type=Path, help="mocap folder (default sample_data/mocap/<category>)")
     ap.add_argument("--sequences", default="0-7", help="test-list indices, e.g. 0-7 or 10,13")
     ap.add_argument("--refine-mode", choices=tuple(MODES), default="auto")
@@ -57,7 +62,8 @@ def main(argv=None) -> int:
     data = args.data or ROOT / "sample_data" / "mocap" / args.category
     jm = JointModel.load(model, category=args.category)
     clips = load_clips(sorted(p for p in data.iterdir() if p.suffix.lower() in ep.MOTION_SUFFIXES))
-    tests = ep._test_sequences(jm, clips, False)
+    tests = ep._test_sequences(JointModel.load(args.tests_from, category=args.category)
+                               if args.tests_from else jm, clips, False)
     rows = []
     for k in _indices(args.sequences):
         seq = tests[k]
