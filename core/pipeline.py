@@ -109,6 +109,9 @@ REFINE_MODE_CHOICES = {"auto": "auto", "offset": ("offset",),
 REFINE_FD_STEP = 0.03
 REFINE_DAMPING = np.array([1e-3, 1e-2, 1e-1])
 REFINE_MAX_STEP = 0.5
+#: Per-phase choice: when every candidate of a phase (from the third on) diverges, at most this
+#: many of the previous phase's other candidates are tried in its place (a backtrack).
+BACKTRACK_TRIES = 2
 #: Stages timed in ``timings`` (seconds).
 STAGES = ("nrsfm", "knn", "body", "simulation", "camera", "analysis")
 #: Smallest integrator step of the inference simulations, s (the batched simulations' floor,
@@ -194,7 +197,8 @@ def _greedy_phase_passes(body: BodyModel, thetas: List[Theta], edges: np.ndarray
                          rough_c: np.ndarray, clip_frames: int, *, rtol: float, atol: float,
                          max_step: float, min_step: float = MIN_STEP,
                          passes: Tuple = (0,), integrator: str = "dp5",
-                         should_cancel: Cancel = None) -> Generator[int, None, list]:
+                         should_cancel: Cancel = None,
+                         backtracked: Optional[dict] = None) -> Generator[int, None, list]:
     """Phase by phase, the spring set (of ``thetas``) that keeps the motion closest to the
     clip's NRSfM ``rough_c`` (F, 21, 3), centred per frame -- for several passes at once.
 
@@ -220,6 +224,11 @@ def _greedy_phase_passes(body: BodyModel, thetas: List[Theta], edges: np.ndarray
     (``park_stragglers``).  A generator: yields the index of every phase done and returns one
     entry per pass, ``(simulation, chosen candidate per phase, score after each phase)`` or the
     :class:`SolverError` that stopped that pass.  When pass 0 fails the error is raised.
+
+    When every candidate of a phase from the third on diverges, the pass backtracks: the
+    previous phase takes its next closest candidate (at most :data:`BACKTRACK_TRIES`) and the
+    phase is simulated again from there (beyond the paper); ``backtracked`` (a dict, optional)
+    receives ``{pass index: [phases re-chosen]}``.
     """
     from .physics.fit_sim import simulate_batch
     from .physics.forces import ContactParams, SpringParams
@@ -255,6 +264,8 @@ def _greedy_phase_passes(body: BodyModel, thetas: List[Theta], edges: np.ndarray
             self.kept: List[np.ndarray] = []          # joint positions of the chosen phases
             self.y: Optional[np.ndarray] = None
             self.failed: Optional[SolverError] = None
+            self.alts: list = []          # the last phase's other candidates (for a backtrack)
+            self.backtracked: List[int] = []          # phases re-chosen by a backtrack
 
     runs = [_Pass(r, m) for r, m in passes]
     contact = None
@@ -307,9 +318,27 @@ def _greedy_phase_passes(body: BodyModel, thetas: List[Theta], edges: np.ndarray
         n = b - a
         ref = ref_all[:a + len(frames)]
         for g, members in enumerate(groups):
-            sl = slice(g * C, (g + 1) * C)
             for k in members:
                 run_ = runs[k]
+                # this run's candidate runs: the group's slice of the batch
+                mq, mqd, mpos, my0, moff = bs.q, bs.qd, pos, y0, g * C
+                malive = bs.alive[g * C:(g + 1) * C]
+                tries = 0
+                while not malive.any() and p >= 2 and run_.alts and tries < BACKTRACK_TRIES:
+                    # every candidate diverged: re-choose the previous phase (its next closest
+                    # candidate) and simulate this phase again from there (beyond the paper)
+                    tries += 1
+                    _backtrack(run_, run_.alts.pop(0))
+                    my0 = np.repeat(run_.y[None], C, axis=0)
+                    one = SpringParams(kappa=sp.kappa[:C], q_rest=sp.q_rest[:C],
+                                       damping=sp.damping[:C])
+                    try:
+                        rb = simulate(my0, one, ct, frames)
+                    except SolverError:
+                        continue
+                    mq, mqd, moff, malive = rb.q, rb.qd, 0, rb.alive
+                    mpos = positions(rb, one, ct, frames)
+                    run_.backtracked.append(p - 1)
                 before_p = (np.concatenate(run_.kept) if run_.kept
                             else np.zeros((0,) + ref.shape[1:]))
 
@@ -319,19 +348,22 @@ def _greedy_phase_passes(body: BodyModel, thetas: List[Theta], edges: np.ndarray
                     done = done - done.mean(axis=1, keepdims=True)
                     return mpjpe(rigid_align(done, ref), ref)
 
-                alive = bs.alive[sl]
-                if not alive.any():
+                if not malive.any():
                     run_.failed = SolverError(f"phase {p}: every candidate diverged", frame=a)
                     continue
                 err = np.full(C, np.inf)
-                for c in np.flatnonzero(alive):
-                    err[c] = score(pos[:, g * C + c])
+                for c in np.flatnonzero(malive):
+                    err[c] = score(mpos[:, moff + c])
                 c = int(np.argmin(err))
                 if p == 0:
                     contact = cts[c]
-                m0 = g * C + c
-                best = (float(err[c]), sets[c][p], bs.q[:, m0], bs.qd[:, m0], pos[:, m0])
-                start = y0[m0]
+                m0 = moff + c
+                best = (float(err[c]), sets[c][p], mq[:, m0], mqd[:, m0], mpos[:, m0])
+                start = my0[m0]
+                # the phase's other candidates, closest first, for a backtrack from phase p + 1
+                run_.alts = [(float(err[c2]), c2, sets[c2][p], mq[:, moff + c2],
+                              mqd[:, moff + c2], mpos[:, moff + c2], a, b)
+                             for c2 in np.argsort(err) if c2 != c and np.isfinite(err[c2])]
                 for _ in range(run_.rounds):
                     before = best[0]
                     try:
@@ -352,6 +384,8 @@ def _greedy_phase_passes(body: BodyModel, thetas: List[Theta], edges: np.ndarray
             raise runs[0].failed
         yield p
     out: list = []
+    if backtracked is not None:
+        backtracked.update({k: list(r.backtracked) for k, r in enumerate(runs) if r.backtracked})
     for run_ in runs:
         if run_.failed is not None:
             out.append(run_.failed)
@@ -367,6 +401,18 @@ def _greedy_phase_passes(body: BodyModel, thetas: List[Theta], edges: np.ndarray
                                      springs=run_.springs, phase_times=edges[1:-1] / fps,
                                      contact=contact), run_.chosen, run_.scores))
     return out
+
+
+def _backtrack(run_, alt: tuple) -> None:
+    """Replace the pass's last phase by the alternative candidate ``alt`` = (score, candidate,
+    springs, q, qd, joint positions, first frame, end frame) of that phase
+    (:func:`_greedy_phase_passes`)."""
+    err, c, sp, q, qd, pos, a, b = alt
+    n = b - a
+    run_.chosen[-1], run_.scores[-1], run_.springs[-1] = c, err, sp
+    run_.q[a:b], run_.qd[a:b] = q[:n], qd[:n]
+    run_.y = np.concatenate([q[-1], qd[-1]])
+    run_.kept[-1] = pos[:n]
 
 
 def _refine_round(best: tuple, start: np.ndarray, contact, frames: np.ndarray,
@@ -660,7 +706,10 @@ def run_steps(tracks: Tracks2D, model: ModelLike, *, body_height: Optional[float
         ``"phase"`` (default): the same candidates, chosen phase by phase -- each phase
         simulates every candidate's spring set from the state the chosen ones reached, in one
         batch, and keeps the closest (:func:`_greedy_phase_simulation`), on the regression's
-        phase timing; falls back to ``"best"`` if it cannot run.
+        phase timing; falls back to ``"best"`` if it cannot run.  A phase (from the third on)
+        where every candidate diverges re-chooses the phase before (a backtrack,
+        ``info["phase_backtracked"]``); the whole-Theta candidates of ``"best"`` are then
+        simulated too and the closest to the NRSfM of all is kept (beyond the paper).
     refine : int
         ``theta_choice="phase"`` only: rounds of rest-angle refinement per phase (see
         :func:`_greedy_phase_simulation`; beyond the paper).  With ``refine`` > 0 the per-phase
@@ -896,8 +945,10 @@ def run_steps(tracks: Tracks2D, model: ModelLike, *, body_height: Optional[float
             # pass 0: the candidates' own springs; pass 1: with refined rest angles, in
             # lockstep.  The whole clip decides (a refinement that helps one phase can spoil
             # the phases after it)
+            back: dict = {}
             gen = _greedy_phase_passes(body, thetas, edges, tracks.fps, rough_c, F, **tol,
-                                       passes=passes, should_cancel=should_cancel)
+                                       passes=passes, should_cancel=should_cancel,
+                                       backtracked=back)
             name = ("closest springs per phase" + (", with and without refined rest angles"
                                                    if len(passes) > 1 else ""))
             while True:
@@ -924,6 +975,7 @@ def run_steps(tracks: Tracks2D, model: ModelLike, *, body_height: Optional[float
                   for _, sm, _ in sims]
             key = px if np.all(np.isfinite(px)) else [v[2][-1] for _, _, v in sims]
             used_pass, sim, (_, chosen, ph_scores) = sims[int(np.argmin(key))]
+            redone = sorted({q_ for v_ in back.values() for q_ in v_})   # in any pass
             rounds_used = not np.isscalar(used_pass)
             if info is not None:
                 info["refined"] = rounds_used
@@ -940,7 +992,19 @@ def run_steps(tracks: Tracks2D, model: ModelLike, *, body_height: Optional[float
             if info is not None:
                 info["phase_choices"] = [labels[c] for c in chosen]
                 info["phase_nrsfm_mpjpe"] = ph_scores
-            attempts = []
+                info["phase_backtracked"] = redone
+            if redone:
+                # a backtrack means the phases' springs barely fit together: the whole-Theta
+                # candidates ("best") run too, and the closest to the NRSfM is kept
+                warn.append("every candidate's springs diverged in a later phase: phase(s) "
+                            f"{', '.join(str(i + 1) for i in redone)} of {P} were re-chosen "
+                            "(in a refinement pass or the unrefined one), and the whole-Theta "
+                            "candidates were compared too")
+                sp_ = sim.joint_positions()
+                scored.append((float(sequence_errors(sp_ - sp_.mean(axis=1, keepdims=True),
+                                                     rough_c)["mpjpe"]), sim, used))
+            else:
+                attempts = []
         except SolverError as exc:
             failures.append(SolverError(f"per-phase choice: {exc.message}", frame=exc.frame))
             theta_choice = "best"
@@ -992,6 +1056,8 @@ def run_steps(tracks: Tracks2D, model: ModelLike, *, body_height: Optional[float
         err, sim, used = min(scored, key=lambda x: x[0])
         if info is not None:
             info["candidate_nrsfm_mpjpe"] = {u[0]: e for e, _, u in scored}
+            if info.get("phase_backtracked") and not used[0].startswith("per phase"):
+                info["refined"], info["refine_mode"] = False, None   # a whole Theta won
     if sim is None:
         first = failures[0]
         raise SolverError("the simulation diverged for every Theta candidate: "

@@ -4,7 +4,8 @@
 
 One column per evaluation file found: the default rule (``pipeline_<cat>.json``, the pipeline's
 ``theta_choice="phase"``, ``refine=1``, ``integrator="rosw"``) and any kept runs of the other
-settings (``_dp5``: the same with the DP5 integrator and the earlier NRSfM-score guard of the
+settings (``_offset``: the default before the Gauss-Newton refinement, 2026-12-21;
+``_dp5``: the same with the DP5 integrator and the earlier NRSfM-score guard of the
 refinement, 2026-12-20; ``_refine0``: the per-phase choice without rest-angle refinement, DP5;
 ``_best``, ``_first``).
 """
@@ -80,7 +81,8 @@ def main(argv=None) -> int:
     args = ap.parse_args(argv)
     for cat in ("walking", "lifting"):
         runs = [(lab, args.eval / f"pipeline_{cat}{suf}.json") for lab, suf in
-                (("phase (default)", ""), ("phase, DP5, 3D guard", "_dp5"),
+                (("phase (default)", ""), ("phase, offset refinement only", "_offset"),
+                 ("phase, DP5, 3D guard", "_dp5"),
                  ("phase, refine 0", "_refine0"), ("best", "_best"),
                  ("first (paper)", "_first"))]
         runs = [(lab, json.loads(p.read_text())) for lab, p in runs if p.exists()]

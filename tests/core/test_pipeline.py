@@ -657,3 +657,78 @@ def test_noisy_tracks_switch_the_knn_to_the_mean_pose(synthetic, own_runs):
     assert forced["knn_dct_rows"] is None
     with pytest.raises(InvalidValueError, match="knn_rows"):
         run(noisy, jm, camera_model="weak_perspective", theta_choice="first", knn_rows="all")
+
+
+def test_a_phase_where_every_candidate_diverges_backtracks_one_phase(synthetic, monkeypatch):
+    """Three phases; the third 'diverges' for every candidate (all members marked dead) when it
+    starts from the state the second phase's winner leaves.  The pass re-chooses the second
+    phase with its next closest candidate and finishes from there, and says so; without the
+    backtrack (BACKTRACK_TRIES = 0) the per-phase choice fails."""
+    import core.physics.fit_sim as fs
+    from core import pipeline
+    from core.errors import SolverError
+    from core.physics import BodyModel
+    jm, motions, thetas = synthetic
+    body = BodyModel.from_motion(motions[0], 75.0)
+    three = [replace(th, kappa=np.vstack([th.kappa, th.kappa[-1:]]),
+                     q_rest=np.vstack([th.q_rest, th.q_rest[-1:]]),
+                     damping=np.vstack([th.damping, th.damping[-1:]])) for th in thetas[:3]]
+    edges = np.array([0, S.N_FRAMES // 3, 2 * S.N_FRAMES // 3, S.N_FRAMES])
+    target = motions[1].positions - motions[1].positions.mean(axis=1, keepdims=True)
+
+    def greedy(**kw):
+        gen = pipeline._greedy_phase_passes(body, three, edges, S.FPS, target, S.N_FRAMES,
+                                            rtol=1e-4, atol=1e-6, max_step=0.01, **kw)
+        while True:
+            try:
+                next(gen)
+            except StopIteration as stop:
+                return stop.value
+
+    (sim, chosen, _), = greedy()
+    bad = np.concatenate([sim.q[edges[2]], sim.qd[edges[2]]])     # phase 2's winner's end
+    orig = fs.simulate_batch
+
+    def diverging(model, y0, t, *a, **k):
+        out = orig(model, y0, t, *a, **k)
+        if np.isclose(t[0], edges[2] / S.FPS) and np.allclose(y0[0], bad):
+            out.alive[:] = False
+        return out
+    monkeypatch.setattr(fs, "simulate_batch", diverging)
+    back: dict = {}
+    (sim2, chosen2, scores2), = greedy(backtracked=back)
+    assert back == {0: [1]}
+    assert chosen2[0] == chosen[0] and chosen2[1] != chosen[1]
+    assert np.isfinite(sim2.q).all() and len(scores2) == 3
+    assert not np.allclose(sim2.q[edges[2]], sim.q[edges[2]])
+    monkeypatch.setattr(pipeline, "BACKTRACK_TRIES", 0)
+    with pytest.raises(SolverError, match="every candidate diverged"):
+        greedy()
+
+
+def test_after_a_backtrack_the_whole_theta_candidates_are_compared_too(synthetic, monkeypatch):
+    """When a pass of the per-phase choice had to backtrack, run_steps also simulates the
+    whole-Theta candidates and keeps the closest to the NRSfM of all of them, with a warning;
+    without a backtrack it does not (the per-phase result stands alone)."""
+    from core import pipeline
+    jm, motions, _ = synthetic
+    tracks, _, _ = _tracks(motions[1], seed=1)
+    orig = pipeline._greedy_phase_passes
+
+    def reporting(*a, backtracked=None, **k):
+        out = yield from orig(*a, backtracked=backtracked, **k)
+        if backtracked is not None:
+            backtracked[0] = [1]
+        return out
+
+    plain: dict = {}
+    run(tracks, jm, camera_model="weak_perspective", info=plain, refine=0)
+    assert "candidate_nrsfm_mpjpe" not in plain and plain["phase_backtracked"] == []
+    monkeypatch.setattr(pipeline, "_greedy_phase_passes", reporting)
+    info: dict = {}
+    res = run(tracks, jm, camera_model="weak_perspective", info=info, refine=0)
+    scores = info["candidate_nrsfm_mpjpe"]
+    assert len(scores) >= 2 and sum(k.startswith("per phase") for k in scores) == 1
+    assert info["theta_source"] == min(scores, key=scores.get)
+    assert info["phase_backtracked"] == [1]
+    assert any("were re-chosen" in w for w in res.warnings)
