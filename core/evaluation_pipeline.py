@@ -165,6 +165,10 @@ class PipelineEvalSettings:
         (``timeout``): a stiff regressed Theta can make the simulation crawl for minutes before
         it fails (None: no limit).  300 s: a 100-frame walk takes about 40 s with the refined
         passes of ``refine`` (15 s without), about twice that under the evaluation's load.
+    jobs : worker processes for the pipeline runs (1: all in this process).  The runs are
+        independent (each draws its cameras and noise from its own seed), so any number of
+        jobs gives the same numbers; only the timing block always runs in this process, after
+        the others.  Needs the ``fork`` start method (Linux, macOS).
     """
 
     seeds: Tuple[int, ...] = (0,)
@@ -189,6 +193,7 @@ class PipelineEvalSettings:
     refine_modes: Union[str, Tuple[str, ...]] = "auto"
     integrator: str = INTEGRATOR
     run_timeout_s: Optional[float] = 300.0
+    jobs: int = 1
 
     @classmethod
     def quick(cls, **changes) -> "PipelineEvalSettings":
@@ -466,6 +471,48 @@ def _run_one(tracks, truth_world: np.ndarray, truth_cam: np.ndarray, jm: JointMo
 
 
 # ----------------------------------------------------------------------------------------------
+# running the runs: in this process, or in forked worker processes
+# ----------------------------------------------------------------------------------------------
+_TASKS: List[Callable[[], object]] = []     # the plan a forked worker inherits
+
+
+def _call_task(i: int):
+    return _TASKS[i]()
+
+
+def _execute(tasks: Sequence[Tuple[Callable[[], object], str]], jobs: int,
+             tick: Callable[[str], None]) -> list:
+    """Run ``tasks`` (``(callable, progress message)`` pairs) and return their results in
+    order, calling ``tick(message)`` as each one is collected.  With ``jobs`` > 1 they run in
+    that many forked processes, which inherit the callables (closures need not pickle; their
+    results must).  A ``tick`` that raises (cancel) stops the workers.  The workers keep the
+    BLAS threading of this process: limiting them to one thread changes the rounding of some
+    products (about 1e-13), and the runs are meant to give bit for bit the numbers of ``jobs=1``."""
+    global _TASKS
+    if int(jobs) <= 1 or len(tasks) <= 1:
+        out = []
+        for fn, msg in tasks:
+            out.append(fn())
+            tick(msg)
+        return out
+    import multiprocessing as mp
+    try:
+        ctx = mp.get_context("fork")
+    except ValueError as exc:  # pragma: no cover - Windows
+        raise InvalidValueError(f"jobs={jobs} needs the 'fork' start method: {exc}") from exc
+    _TASKS = [fn for fn, _ in tasks]
+    out = []
+    try:
+        with ctx.Pool(min(int(jobs), len(tasks))) as pool:
+            for (_, msg), r in zip(tasks, pool.imap(_call_task, range(len(tasks)))):
+                out.append(r)
+                tick(msg)
+    finally:
+        _TASKS = []
+    return out
+
+
+# ----------------------------------------------------------------------------------------------
 # the blocks
 # ----------------------------------------------------------------------------------------------
 def _bucket_summary(runs: List[dict]) -> dict:
@@ -539,14 +586,17 @@ def _subject01(jm: JointModel, st: PipelineEvalSettings, tick, cancel=None) -> d
     centres = pos.mean(axis=1)
     per_cam = []
     curves = {"knee_l": [], "vgrf_l": []}
-    for c in range(int(st.subject01_cameras)):
+
+    def camera_run(c: int):
         rng = np.random.default_rng([c, 1001])
         path = _camera(centres, rng, moving=False)
         tracks, truth_cam = project(pos, sk.JOINTS, path, fps=motion.fps,
                                     image_size=IMAGE_SIZE, source=f"subject01 camera {c}")
-        m, res = _run_one(tracks, pos, truth_cam, jm, body_height=height, body_mass=mass,
-                          st=st, keep=True, outer_cancel=cancel)
-        tick(f"subject01: camera {c}")
+        return _run_one(tracks, pos, truth_cam, jm, body_height=height, body_mass=mass,
+                        st=st, keep=True, outer_cancel=cancel)
+    tasks = [(lambda c=c: camera_run(c), f"subject01: camera {c}")
+             for c in range(int(st.subject01_cameras))]
+    for m, res in _execute(tasks, st.jobs, tick):
         if res is None:
             per_cam.append(m)
             continue
@@ -663,48 +713,62 @@ def _efforts(jm: JointModel, clips, tests: List[_TestSeq], st: PipelineEvalSetti
     for t in tests:
         by_clip.setdefault(t.clip, []).append(t)
     mass = float(st.body_mass or jm.body_mass)
-    lifts = []
+
+    def camera_run(seq: _TestSeq, fold: JointModel, c: int):
+        height = _height_of(seq.positions) if st.body_height == "truth" else None
+        rng = np.random.default_rng([c, seq.index, 2002])
+        path = _camera(seq.positions.mean(axis=1), rng, moving=False)
+        tracks, truth_cam = project(seq.positions, sk.JOINTS, path, fps=seq.fps,
+                                    image_size=IMAGE_SIZE, source=seq.label)
+        m, res = _run_one(tracks, seq.positions, truth_cam, fold, body_height=height,
+                          body_mass=mass, st=st, keep=True, outer_cancel=cancel)
+        if res is None:
+            return m, None
+        return m, {"e_lv": res.e_lv, "fps": res.fps,
+                   "lumbar_torque": np.asarray(res.lumbar_torque, dtype=float)}
+    plan = []           # (group, clip, seq)
+    tasks = []          # per lift: its cameras, then its mocap
     for group, names in groups.items():
         for clip in names:
             if clip not in folds:
                 folds[clip] = leave_out(jm, clips, [clip])
             for seq in by_clip.get(clip, []):
-                height = _height_of(seq.positions) if st.body_height == "truth" else None
-                mono, curves = [], []
+                plan.append((group, clip, seq))
                 for c in range(int(st.effort_cameras)):
-                    rng = np.random.default_rng([c, seq.index, 2002])
-                    path = _camera(seq.positions.mean(axis=1), rng, moving=False)
-                    tracks, truth_cam = project(seq.positions, sk.JOINTS, path, fps=seq.fps,
-                                                image_size=IMAGE_SIZE, source=seq.label)
-                    m, res = _run_one(tracks, seq.positions, truth_cam, folds[clip],
-                                      body_height=height, body_mass=mass, st=st, keep=True,
-                                      outer_cancel=cancel)
-                    tick(f"E_lv {seq.label}: camera {c}")
-                    if res is None:
-                        mono.append({"failed": m["failed"]})
-                        continue
-                    mono.append({"e_lv": res.e_lv,
-                                 "e_lv_mean": lumbar_effort(res.lumbar_torque, res.fps,
-                                                            kind="mean"),
-                                 "final_paper": m["final"]["paper"],
-                                 "theta_source": m["theta_source"],
-                                 "neighbours": m["neighbours"]})
-                    curves.append(res.lumbar_torque)
-                mocap = _mocap_effort(seq, jm, st.effort_mocap_fit)
-                tick(f"E_lv {seq.label}: mocap")
-                ok = [r for r in mono if "failed" not in r]
-                lifts.append({
-                    "clip": clip, "group": group, "frames": [seq.start, seq.stop],
-                    "fps": seq.fps, "monocular": {
-                        "e_lv": _stats([r["e_lv"] for r in ok]),
-                        "e_lv_mean": _stats([r["e_lv_mean"] for r in ok]),
-                        "final_paper_m": _stats([r["final_paper"] for r in ok]),
-                        "runs": mono,
-                        "lumbar_torque_mean": (np.mean([np.interp(
-                            np.linspace(0, 1, seq.stop - seq.start),
-                            np.linspace(0, 1, len(c)), c) for c in curves], axis=0).tolist()
-                            if curves else [])},
-                    "mocap": mocap})
+                    tasks.append((lambda seq=seq, fold=folds[clip], c=c: camera_run(seq, fold, c),
+                                  f"E_lv {seq.label}: camera {c}"))
+                tasks.append((lambda seq=seq: _mocap_effort(seq, jm, st.effort_mocap_fit),
+                              f"E_lv {seq.label}: mocap"))
+    results = iter(_execute(tasks, st.jobs, tick))
+    lifts = []
+    for group, clip, seq in plan:
+        mono, curves = [], []
+        for c in range(int(st.effort_cameras)):
+            m, res = next(results)
+            if res is None:
+                mono.append({"failed": m["failed"]})
+                continue
+            mono.append({"e_lv": res["e_lv"],
+                         "e_lv_mean": lumbar_effort(res["lumbar_torque"], res["fps"],
+                                                    kind="mean"),
+                         "final_paper": m["final"]["paper"],
+                         "theta_source": m["theta_source"],
+                         "neighbours": m["neighbours"]})
+            curves.append(res["lumbar_torque"])
+        mocap = next(results)
+        ok = [r for r in mono if "failed" not in r]
+        lifts.append({
+            "clip": clip, "group": group, "frames": [seq.start, seq.stop],
+            "fps": seq.fps, "monocular": {
+                "e_lv": _stats([r["e_lv"] for r in ok]),
+                "e_lv_mean": _stats([r["e_lv_mean"] for r in ok]),
+                "final_paper_m": _stats([r["final_paper"] for r in ok]),
+                "runs": mono,
+                "lumbar_torque_mean": (np.mean([np.interp(
+                    np.linspace(0, 1, seq.stop - seq.start),
+                    np.linspace(0, 1, len(c)), c) for c in curves], axis=0).tolist()
+                    if curves else [])},
+            "mocap": mocap})
     ratio = {}
     g = list(groups)
     if "bent_back" in groups and "bent_knees" in groups:
@@ -951,49 +1015,70 @@ def run_pipeline_evaluation(jm: JointModel, clips, settings: Optional[PipelineEv
     per_seq = []
     knee_curves, vgrf_curves = [], []
     examples: Dict[str, object] = {}
+    # the plan: every run of the tests, with what to do with its result (in this order)
+    tasks: List[Tuple[Callable[[], object], str]] = []
+    posts: List[Callable[[tuple], None]] = []
+
+    def static_post(out, row: dict, first: bool, seq: _TestSeq) -> None:
+        m, res = out
+        static.append(m)
+        sweeps["noise"][0.0].append(m)
+        sweeps["occlusion"][0.0].append(m)
+        row["static"].append({k: m[k] for k in ("final", "nrsfm", "knn_distance",
+                                                "theta_source", "neighbours")}
+                             if "failed" not in m else m)
+        if res is not None and first:
+            knee_curves.append(res.torques[:, sk.DOF_NAMES.index("l_shank.flexion")] / mass)
+            vgrf_curves.append(res.foot_forces[:, 0, 2] / (mass * G) * 100.0)
+            if keep_examples and "sequence" not in examples:
+                examples["sequence"] = dict(label=seq.label, result=res, truth=seq.positions)
+
+    def static_run(seq: _TestSeq, fold: JointModel, seed: int, kw: dict, keep: bool):
+        tracks, truth_cam, path = _static_tracks(seq, seed)
+        return _run_one(tracks, seq.positions, truth_cam, fold, cam_path=path, keep=keep, **kw)
+
+    def sweep_run(seq: _TestSeq, fold: JointModel, seed: int, kind: str, lv: float, kw: dict):
+        tracks, truth_cam, _ = _static_tracks(seq, seed, kind, lv)
+        return _run_one(tracks, seq.positions, truth_cam, fold, **kw)
+
+    def moving_run(seq: _TestSeq, fold: JointModel, j: int, kw: dict):
+        rng = np.random.default_rng([j, seq.index, 1])
+        path = _camera(seq.positions.mean(axis=1), rng, moving=True)
+        tracks, truth_cam = project(seq.positions, sk.JOINTS, path, fps=seq.fps,
+                                    image_size=IMAGE_SIZE, source=seq.label)
+        return _run_one(tracks, seq.positions, truth_cam, fold, cam_path=path, **kw)
+
     for i, seq in enumerate(tests):
         if seq.clip not in folds:
             folds[seq.clip] = leave_out(jm, clips, [seq.clip])
         fold = folds[seq.clip]
-        pos = seq.positions
-        centres = pos.mean(axis=1)
-        height = _height_of(pos) if st.body_height == "truth" else None
+        height = _height_of(seq.positions) if st.body_height == "truth" else None
         fit_err = (jm.sequences[seq.index].get("fit") or {}).get("mean_joint_error_m")
         row = {"clip": seq.clip, "frames": [seq.start, seq.stop], "fps": seq.fps,
                "technique": seq.technique, "body_height_m": height,
                "training_fit_mean_joint_error_m": fit_err, "static": []}
+        per_seq.append(row)
         kw = dict(body_height=height, body_mass=mass, st=st, outer_cancel=should_cancel)
         for seed in st.seeds:
-            tracks, truth_cam, path = _static_tracks(seq, seed)
-            m, res = _run_one(tracks, pos, truth_cam, fold, cam_path=path, keep=True, **kw)
-            tick(f"{seq.label}: static camera, seed {seed}")
-            static.append(m)
-            sweeps["noise"][0.0].append(m)
-            sweeps["occlusion"][0.0].append(m)
-            row["static"].append({k: m[k] for k in ("final", "nrsfm", "knn_distance",
-                                                    "theta_source", "neighbours")}
-                                 if "failed" not in m else m)
-            if res is not None and seed == st.seeds[0]:
-                knee_curves.append(res.torques[:, sk.DOF_NAMES.index("l_shank.flexion")]
-                                   / mass)
-                vgrf_curves.append(res.foot_forces[:, 0, 2] / (mass * G) * 100.0)
-                if keep_examples and "sequence" not in examples:
-                    examples["sequence"] = dict(label=seq.label, result=res, truth=pos)
+            first = seed == st.seeds[0]
+            tasks.append((lambda seq=seq, fold=fold, seed=seed, kw=kw, first=first:
+                          static_run(seq, fold, seed, kw, first),
+                          f"{seq.label}: static camera, seed {seed}"))
+            posts.append(lambda out, row=row, first=first, seq=seq:
+                         static_post(out, row, first, seq))
             for kind, levels in (("noise", levels_n), ("occlusion", levels_o)):
                 for lv in levels:
-                    tracks, truth_cam, _ = _static_tracks(seq, seed, kind, lv)
-                    m, _ = _run_one(tracks, pos, truth_cam, fold, **kw)
-                    sweeps[kind][lv].append(m)
-                    tick(f"{seq.label}: {kind} {100 * lv:.0f} %, seed {seed}")
+                    tasks.append((lambda seq=seq, fold=fold, seed=seed, kind=kind, lv=lv, kw=kw:
+                                  sweep_run(seq, fold, seed, kind, lv, kw),
+                                  f"{seq.label}: {kind} {100 * lv:.0f} %, seed {seed}"))
+                    posts.append(lambda out, kind=kind, lv=lv:
+                                 sweeps[kind][lv].append(out[0]))
         for j in paths_of[i]:
-            rng = np.random.default_rng([j, seq.index, 1])
-            path = _camera(centres, rng, moving=True)
-            tracks, truth_cam = project(pos, sk.JOINTS, path, fps=seq.fps,
-                                        image_size=IMAGE_SIZE, source=seq.label)
-            m, _ = _run_one(tracks, pos, truth_cam, fold, cam_path=path, **kw)
-            moving.append(m)
-            tick(f"{seq.label}: moving camera path {j}")
-        per_seq.append(row)
+            tasks.append((lambda seq=seq, fold=fold, j=j, kw=kw: moving_run(seq, fold, j, kw),
+                          f"{seq.label}: moving camera path {j}"))
+            posts.append(lambda out: moving.append(out[0]))
+    for post, out in zip(posts, _execute(tasks, st.jobs, tick)):
+        post(out)
 
     out: Dict[str, object] = {
         "category": jm.category, "physics_category": jm.physics_category,
@@ -1252,6 +1337,9 @@ def main(argv: Optional[Sequence[str]] = None) -> int:
     ap.add_argument("--run-timeout", type=float, default=PipelineEvalSettings.run_timeout_s,
                     metavar="S", help="CPU seconds after which one run counts as failed "
                                       "(default %(default)s; 0: no limit)")
+    ap.add_argument("--jobs", type=int, default=1, metavar="N",
+                    help="worker processes for the runs (default 1; the same numbers for any "
+                         "N; the timing block runs alone afterwards)")
     ap.add_argument("--timing-only", action="store_true",
                     help="only the time per stage of a 100-frame clip (the full model, 3 "
                          "repeats): writes <name>_timing.json")
@@ -1280,6 +1368,9 @@ def main(argv: Optional[Sequence[str]] = None) -> int:
         if args.max_sequences is not None:
             st.max_sequences = args.max_sequences
         st.run_timeout_s = args.run_timeout or None
+        if args.jobs < 1:
+            raise InvalidValueError(f"--jobs must be at least 1, got {args.jobs}")
+        st.jobs = args.jobs
         t0 = time.perf_counter()
         last = [-1.0]
         if args.timing_only:

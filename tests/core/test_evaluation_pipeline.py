@@ -119,6 +119,31 @@ def tiny():
     return jm, clips, run_pipeline_evaluation(jm, clips, st)
 
 
+def test_worker_processes_give_the_same_numbers(tiny):
+    """--jobs 2 runs the same runs in forked workers: every figure but the times is equal."""
+    from dataclasses import replace
+    jm, clips, r1 = tiny
+    st = replace(PipelineEvalSettings(**{k: (tuple(v) if isinstance(v, list) else v)
+                                         for k, v in r1["settings"].items()}), jobs=2)
+    assert st.jobs == 2 and st.max_sequences == 2
+    seen = []
+    r2 = run_pipeline_evaluation(jm, clips, st, progress=lambda f, msg: seen.append(msg))
+
+    def strip(d):
+        if isinstance(d, dict):
+            return {k: strip(v) for k, v in d.items()
+                    if not k.startswith("seconds") and k not in ("timing", "wall_seconds",
+                                                                 "machine", "settings",
+                                                                 "_examples", "targets")}
+        if isinstance(d, list):
+            return [strip(v) for v in d]
+        return d
+    assert strip(r2) == strip(r1)
+    # progress still comes run by run, in the plan's order, up to 100 %
+    assert seen[0] == "posture0 frames 0-9: static camera, seed 0" and len(seen) > 10
+    assert r2["static"]["n_runs"] == 2 and r2["effort"]["lifts"][0]["mocap"]["id"]["e_lv"] > 0
+
+
 def test_tiny_run_structure(tiny):
     jm, clips, r = tiny
     assert r["category"] == "synthetic" and r["test_sequences"] == [
