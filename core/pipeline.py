@@ -129,6 +129,15 @@ ROSW_TOLERANCES = (1e-3, 1e-5)
 #: (the mean pose; :meth:`core.jointmodel.JointModel.features`).  Noise-free projections
 #: leave 0.3-0.7 % and 10 % track noise 12-16 % (docs/evaluation.md).
 NOISY_RESIDUAL = 0.05
+#: ``run_steps(pass_choice=...)``: how the per-phase choice's runs with and without refined
+#: rest angles are compared.  ``"auto"``: by the 2D reprojection residual on clean tracks, by
+#: the whole-clip NRSfM score on noisy ones (above :data:`NOISY_RESIDUAL`).  At 20 % track
+#: noise the reprojection residuals of the passes differ by 0.1-3 % of 70-150 px, and picking
+#: by the NRSfM score took the walking dev set from 0.540 to 0.439 m (at 10 % noise 0.461 ->
+#: 0.465 m; docs/evaluation.md).  On clean tracks both rules picked the same pass on every
+#: dev cycle; the reprojection rule stays.
+PASS_CHOICES = ("auto", "reprojection", "nrsfm")
+PASS_CHOICE = "auto"
 #: Default integrator of the inference simulations (``run_steps(integrator=...)``).
 INTEGRATOR = "rosw"
 
@@ -665,6 +674,7 @@ def run_steps(tracks: Tracks2D, model: ModelLike, *, body_height: Optional[float
               theta_choice: str = "phase", refine: int = REFINE,
               refine_modes: Union[str, Tuple[str, ...]] = "auto",
               integrator: str = INTEGRATOR, knn_rows: Union[str, int, None] = "auto",
+              pass_choice: str = PASS_CHOICE,
               timings: Optional[Dict[str, float]] = None, info: Optional[dict] = None,
               should_cancel: Cancel = None
               ) -> Generator[Union[Tuple[float, str], Result], None, Result]:
@@ -730,6 +740,13 @@ def run_steps(tracks: Tracks2D, model: ModelLike, *, body_height: Optional[float
         :data:`ROSW_TOLERANCES`: longer steps on the stiff contact, about 2x faster.
         ``"dp5"``: Dormand-Prince 5(4), the paper's and the training's, at the model's
         tolerances.
+    pass_choice : {"auto", "reprojection", "nrsfm"}
+        How the run with or without refinement is chosen (``refine`` > 0; beyond the paper).
+        ``"reprojection"``: the 2D reprojection residual against the tracks; ``"nrsfm"``: the
+        whole-clip NRSfM score (the last phase's, ``info["pass_nrsfm_mpjpe"]``); ``"auto"``
+        (default, :data:`PASS_CHOICE`): the reprojection on clean tracks, the NRSfM score on
+        noisy ones (residual above :data:`NOISY_RESIDUAL`), where the tracks' noise swamps
+        the passes' reprojection differences (``info["pass_choice"]``).
     knn_rows : "auto", int or None
         Rows of ``D`` (the slowest DCT components) in the k-NN features (beyond the paper).
         ``"auto"`` (default): the model's setting (``knn["dct_rows"]``, all rows in the bundled
@@ -778,6 +795,9 @@ def run_steps(tracks: Tracks2D, model: ModelLike, *, body_height: Optional[float
         raise InvalidValueError(f"refine_modes: expected 'offset' and/or 'gauss-newton', got "
                                 f"{refine_modes!r}")
     check_integrator(integrator)
+    if pass_choice not in PASS_CHOICES:
+        raise InvalidValueError(f"pass_choice must be one of {', '.join(PASS_CHOICES)}, got "
+                                f"{pass_choice!r}")
     jm = load_model(model, category)
     rtol, atol = ((jm.simulation["rtol"], jm.simulation["atol"]) if integrator == "dp5"
                   else ROSW_TOLERANCES)
@@ -968,12 +988,16 @@ def run_steps(tracks: Tracks2D, model: ModelLike, *, body_height: Optional[float
                 else:
                     outcomes.append((rounds, res_))
             # which pass: the 2D reprojection residual against the tracks (noise-free in
-            # expectation), else the whole-clip NRSfM score (each pass's last phase score)
+            # expectation) on clean tracks, else the whole-clip NRSfM score (each pass's last
+            # phase score): on noisy tracks the residuals differ by the noise only
             sims = [(r, warp_simulation(v[0], F, tracks.fps) if F_sim != F else v[0], v)
                     for r, v in outcomes]
             px = [_reprojection_px(sm, tracks) if len(sims) > 1 else np.nan
                   for _, sm, _ in sims]
-            key = px if np.all(np.isfinite(px)) else [v[2][-1] for _, _, v in sims]
+            by_px = pass_choice == "reprojection" or (pass_choice == "auto"
+                                                      and rel <= NOISY_RESIDUAL)
+            by_px = by_px and bool(np.all(np.isfinite(px)))
+            key = px if by_px else [v[2][-1] for _, _, v in sims]
             used_pass, sim, (_, chosen, ph_scores) = sims[int(np.argmin(key))]
             redone = sorted({q_ for v_ in back.values() for q_ in v_})   # in any pass
             rounds_used = not np.isscalar(used_pass)
@@ -983,6 +1007,7 @@ def run_steps(tracks: Tracks2D, model: ModelLike, *, body_height: Optional[float
                 info["pass_nrsfm_mpjpe"] = {name_of(r): v[2][-1] for r, _, v in sims}
                 info["pass_reprojection_px"] = {name_of(r): float(e)
                                                 for (r, _, _), e in zip(sims, px)}
+                info["pass_choice"] = "reprojection" if by_px else "nrsfm"
             what = "per phase: " + ", ".join(labels[c] for c in chosen)
             if rounds_used:
                 what += f" (rest angles refined: {used_pass[1]})"

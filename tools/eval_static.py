@@ -13,7 +13,8 @@ the harness evaluates 0-7; the walking dev set used to choose inference variants
 10,13,16,19,22,25,28 (docs/evaluation.md).  The test list (and the cameras, seeded by the
 index) is the model's own sequence list; ``--tests-from MODEL`` takes another model's, so that
 a retrained model is compared with the bundled one on the same runs.  Prints one line per
-sequence and the mean; with ``--json`` writes them too.
+sequence and the mean; with ``--json`` writes them too.  ``--jobs N`` runs the sequences in N
+forked processes (the harness's ``_execute``; the lines then come as runs finish).
 """
 from __future__ import annotations
 
@@ -33,7 +34,6 @@ from core.jointmodel import JointModel  # noqa: E402
 from core.pipeline import REFINE_MODE_CHOICES as MODES  # noqa: E402
 from core.pipeline import run  # noqa: E402
 from core.train import leave_out, load_clips  # noqa: E402
-
 
 
 def _indices(text: str) -> list:
@@ -57,6 +57,8 @@ def main(argv=None) -> int:
     ap.add_argument("--refine", type=int, default=1)
     ap.add_argument("--noise", type=float, default=0.0, help="2D noise, fraction of body height")
     ap.add_argument("--json", type=Path, help="write the rows and the mean here")
+    ap.add_argument("--jobs", type=int, default=1,
+                    help="worker processes (default 1; the same numbers for any number)")
     args = ap.parse_args(argv)
     model = args.model or str(ROOT / "sample_data" / "models" / args.category)
     data = args.data or ROOT / "sample_data" / "mocap" / args.category
@@ -64,8 +66,8 @@ def main(argv=None) -> int:
     clips = load_clips(sorted(p for p in data.iterdir() if p.suffix.lower() in ep.MOTION_SUFFIXES))
     tests = ep._test_sequences(JointModel.load(args.tests_from, category=args.category)
                                if args.tests_from else jm, clips, False)
-    rows = []
-    for k in _indices(args.sequences):
+
+    def one(k: int) -> dict:
         seq = tests[k]
         fold = leave_out(jm, clips, [seq.clip])
         pos = seq.positions
@@ -79,10 +81,14 @@ def main(argv=None) -> int:
         row = {"sequence": seq.label, "index": k, "paper": e["paper"], "mpjpe": e["mpjpe"],
                "refine_mode": info.get("refine_mode"), "cpu_s": time.process_time() - c0,
                "simulation_cpu_s": tim.get("simulation_cpu")}
-        rows.append(row)
         print(f"{seq.label:24s} final {e['paper']:.3f} m  MPJPE {e['mpjpe']:.3f} m  "
               f"kept: {row['refine_mode'] or 'unrefined'}  simulation {tim['simulation_cpu']:.1f} s"
-              " CPU", flush=True)
+              " CPU", flush=True)       # from the worker, as it finishes
+        return row
+
+    # the harness's runner: with --jobs N the sequences run in N forked processes
+    rows = ep._execute([(lambda k=k: one(k), str(k)) for k in _indices(args.sequences)],
+                       args.jobs, lambda _msg: None)
     mean = {k: float(np.mean([r[k] for r in rows])) for k in ("paper", "mpjpe")}
     print(f"MEAN ({len(rows)}) final {mean['paper']:.3f} m  MPJPE {mean['mpjpe']:.3f} m")
     if args.json:

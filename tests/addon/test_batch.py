@@ -160,6 +160,7 @@ def test_blender_style_arguments_side_view_and_mp4(blender_cmd, tmp_path):
     assert s["scene"]["view"] == "side" and s["scene"]["camera"] == "MonoKinetics side camera"
     assert s["result"]["refine_modes"] == ["offset"]
     assert s["result"]["refine_mode"] in (None, "offset")
+    assert s["result"]["pass_choice"] in ("reprojection", "nrsfm")   # how that was decided
     assert "png" not in s["files"] and not (out / "render.png").exists()
     mp4 = out / "render.mp4"
     data = mp4.read_bytes()

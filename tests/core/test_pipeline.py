@@ -407,7 +407,28 @@ def test_refined_and_unrefined_runs_the_closer_in_2d_is_kept(synthetic, own_runs
         refine=1)
     assert info_n["refine_modes"] == ["offset"]
     assert set(info_n["pass_reprojection_px"]) == {"candidates", "refined"}
+    # ... and the whole-clip NRSfM score picks the pass: the 2D residuals differ by noise.
+    # With made-up residuals favouring one pass, then the other, the NRSfM rule keeps its
+    # choice and the reprojection rule follows the residuals.
+    assert info["pass_choice"] == "reprojection" and info_n["pass_choice"] == "nrsfm"
+    picks = {}
+    for rule in ("auto", "reprojection"):
+        for order in ((1.0, 9.0), (9.0, 1.0)):
+            calls = iter(order)
+            monkeypatch.setattr(pl, "_reprojection_px", lambda sim, tr, c=calls: next(c))
+            inf = {}
+            run(tracks, jm, camera_model="weak_perspective", info=inf, theta_choice="phase",
+                refine=1, pass_choice=rule)
+            sc = inf["pass_nrsfm_mpjpe"]
+            picks[rule, order] = "refined" if inf["refined"] else "candidates"
+            if rule == "auto":
+                assert picks[rule, order] == min(sc, key=sc.get)
+    assert picks["auto", (1.0, 9.0)] == picks["auto", (9.0, 1.0)]
+    assert picks["reprojection", (1.0, 9.0)] == "candidates"
+    assert picks["reprojection", (9.0, 1.0)] == "refined"
     monkeypatch.undo()
+    with pytest.raises(InvalidValueError, match="pass_choice"):
+        run(tracks, jm, pass_choice="closest")
     info0 = {}
     run(tracks, jm, camera_model="weak_perspective", info=info0, theta_choice="phase", refine=0)
     assert set(info0["pass_nrsfm_mpjpe"]) == {"candidates"} and not info0["refined"]
