@@ -112,6 +112,12 @@ REFINE_MAX_STEP = 0.5
 #: Per-phase choice: when every candidate of a phase (from the third on) diverges, at most this
 #: many of the previous phase's other candidates are tried in its place (a backtrack).
 BACKTRACK_TRIES = 2
+#: A candidate run of the per-phase choice with a joint more than this far below the floor
+#: (m) has fallen through it -- the contact acts on the soles only, so a body that tips over
+#: sinks -- and counts as diverged (beyond the paper; the simulations' own check watches the
+#: contact points only).  A chosen simulation that does it anyway (other Theta choices) gets a
+#: warning.
+JOINT_FLOOR_DEPTH = 0.1
 #: Stages timed in ``timings`` (seconds).
 STAGES = ("nrsfm", "knn", "body", "simulation", "camera", "analysis")
 #: Smallest integrator step of the inference simulations, s (the batched simulations' floor,
@@ -324,6 +330,9 @@ def _greedy_phase_passes(body: BodyModel, thetas: List[Theta], edges: np.ndarray
         except SolverError as exc:
             raise SolverError(f"phase {p}: {exc.message}", frame=a) from None
         pos = positions(bs, sp, ct, frames)
+        floor = float(ct.floor_height) if ct is not None else 0.0
+        # a member that fell through the floor is dropped like a diverged one
+        alive = bs.alive & ~_through_floor(pos, floor)
         n = b - a
         ref = ref_all[:a + len(frames)]
         for g, members in enumerate(groups):
@@ -331,7 +340,7 @@ def _greedy_phase_passes(body: BodyModel, thetas: List[Theta], edges: np.ndarray
                 run_ = runs[k]
                 # this run's candidate runs: the group's slice of the batch
                 mq, mqd, mpos, my0, moff = bs.q, bs.qd, pos, y0, g * C
-                malive = bs.alive[g * C:(g + 1) * C]
+                malive = alive[g * C:(g + 1) * C]
                 tries = 0
                 while not malive.any() and p >= 2 and run_.alts and tries < BACKTRACK_TRIES:
                     # every candidate diverged: re-choose the previous phase (its next closest
@@ -345,14 +354,18 @@ def _greedy_phase_passes(body: BodyModel, thetas: List[Theta], edges: np.ndarray
                         rb = simulate(my0, one, ct, frames)
                     except SolverError:
                         continue
-                    mq, mqd, moff, malive = rb.q, rb.qd, 0, rb.alive
+                    mq, mqd, moff = rb.q, rb.qd, 0
                     mpos = positions(rb, one, ct, frames)
+                    malive = rb.alive & ~_through_floor(mpos, floor)
                     run_.backtracked.append(p - 1)
                 before_p = (np.concatenate(run_.kept) if run_.kept
                             else np.zeros((0,) + ref.shape[1:]))
 
                 def score(phase_pos: np.ndarray, before_p=before_p) -> float:
-                    # MPJPE (one rigid alignment) of frames 0 .. end of phase p, centred
+                    # MPJPE (one rigid alignment) of frames 0 .. end of phase p, centred;
+                    # a refinement trial that falls through the floor is never closer
+                    if _through_floor(phase_pos[:, None], floor)[0]:
+                        return float("inf")
                     done = np.concatenate([before_p, phase_pos])
                     done = done - done.mean(axis=1, keepdims=True)
                     return mpjpe(rigid_align(done, ref), ref)
@@ -410,6 +423,13 @@ def _greedy_phase_passes(body: BodyModel, thetas: List[Theta], edges: np.ndarray
                                      springs=run_.springs, phase_times=edges[1:-1] / fps,
                                      contact=contact), run_.chosen, run_.scores))
     return out
+
+
+def _through_floor(pos: np.ndarray, floor: float = 0.0) -> np.ndarray:
+    """Per batch member of joint positions ``pos`` (n, B, J, 3): does any joint go more than
+    :data:`JOINT_FLOOR_DEPTH` below the floor at ``floor``?  (NaN positions do not count.)"""
+    with np.errstate(invalid="ignore"):
+        return (pos[..., 2] < floor - JOINT_FLOOR_DEPTH).any(axis=(0, 2))
 
 
 def _backtrack(run_, alt: tuple) -> None:
@@ -1102,6 +1122,14 @@ def run_steps(tracks: Tracks2D, model: ModelLike, *, body_height: Optional[float
 
     # -- 5. results ------------------------------------------------------------------------------
     positions = sim.joint_positions()
+    floor = float(sim.contact.floor_height) if sim.contact is not None else 0.0
+    depth = floor - positions[..., 2]
+    if np.nanmax(depth) > JOINT_FLOOR_DEPTH:
+        f_, j_ = np.unravel_index(int(np.nanargmax(depth)), depth.shape)
+        warn.append(f"the simulated body fell through the floor: at frame {f_} the "
+                    f"{sk.JOINTS[j_]} is {depth[f_, j_]:.2f} m below it (only the soles have "
+                    f"contact); the {used[0]} gave no better motion, treat this result with "
+                    "care")
     tau_int = sim.joint_torques()
     torques = np.zeros((F, sk.N_DOF))
     torques[:, 6:] = tau_int

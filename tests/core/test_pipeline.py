@@ -727,6 +727,85 @@ def test_a_phase_where_every_candidate_diverges_backtracks_one_phase(synthetic, 
         greedy()
 
 
+def test_a_candidate_that_falls_through_the_floor_counts_as_diverged(synthetic, monkeypatch):
+    """The per-phase choice drops a candidate whose joints sink more than JOINT_FLOOR_DEPTH
+    below the floor.  The candidate that wins phase 0 is lowered by 1 m in every batch: the
+    score (centred per frame) cannot see it, so only the floor check makes the choice move,
+    and with the check off (an infinite depth) the choice is the unpatched one again."""
+    from core import pipeline
+    from core.physics import BodyModel
+    from core.physics.simulate import SimulationResult
+    jm, motions, thetas = synthetic
+    body = BodyModel.from_motion(motions[0], 75.0)
+    cands = list(thetas[:3])
+    edges = np.array([0, S.N_FRAMES // 2, S.N_FRAMES])
+    target = motions[1].positions - motions[1].positions.mean(axis=1, keepdims=True)
+
+    def greedy():
+        gen = pipeline._greedy_phase_passes(body, cands, edges, S.FPS, target, S.N_FRAMES,
+                                            rtol=1e-4, atol=1e-6, max_step=0.01)
+        while True:
+            try:
+                next(gen)
+            except StopIteration as stop:
+                return stop.value
+
+    (sim, chosen, _), = greedy()
+    c0 = chosen[0]
+    assert sim.joint_positions()[..., 2].min() > -pipeline.JOINT_FLOOR_DEPTH
+    orig = SimulationResult.joint_positions
+
+    def sinking(self, *a, **k):
+        pos = orig(self, *a, **k)
+        if pos.ndim == 4:                                 # (n, B, 21, 3): a candidate batch
+            pos = pos.copy()
+            pos[:, c0::len(cands), :, 2] -= 1.0
+        return pos
+    monkeypatch.setattr(SimulationResult, "joint_positions", sinking)
+    (_, chosen2, _), = greedy()
+    assert c0 not in chosen2
+    # every candidate sinks: the phase has none left, as if all had diverged
+    from core.errors import SolverError
+
+    def all_sinking(self, *a, **k):
+        pos = orig(self, *a, **k)
+        if pos.ndim == 4:
+            pos = pos.copy()
+            pos[..., 2] -= 1.0
+        return pos
+    monkeypatch.setattr(SimulationResult, "joint_positions", all_sinking)
+    with pytest.raises(SolverError, match="every candidate diverged"):
+        greedy()
+    monkeypatch.setattr(SimulationResult, "joint_positions", sinking)
+    monkeypatch.setattr(pipeline, "JOINT_FLOOR_DEPTH", np.inf)
+    (_, chosen3, _), = greedy()
+    assert chosen3 == chosen
+    mask = pipeline._through_floor(np.array([[[[0, 0, -0.05]], [[0, 0, -0.2]]]]), 0.0)
+    assert mask.tolist() == [False, False]                # depth inf: nothing counts
+    monkeypatch.undo()
+    mask = pipeline._through_floor(np.array([[[[0, 0, -0.05]], [[0, 0, -0.2]]]]), 0.0)
+    assert mask.tolist() == [False, True]
+
+
+def test_a_result_that_falls_through_the_floor_is_flagged(synthetic, own_runs, monkeypatch):
+    """A chosen simulation whose joints sink below the floor (here: its positions lowered by
+    0.5 m once it is chosen) gets a warning naming the frame and the joint."""
+    from core.physics.simulate import SimulationResult
+    jm, _, _ = synthetic
+    tracks = own_runs[2][0]
+    res = run(tracks, jm, camera_model="weak_perspective", theta_choice="first")
+    assert not any("fell through the floor" in w for w in res.warnings)
+    orig = SimulationResult.joint_positions
+
+    def sunk(self, *a, **k):
+        pos = orig(self, *a, **k)
+        return pos - np.array([0.0, 0.0, 0.5]) if pos.ndim == 3 else pos
+    monkeypatch.setattr(SimulationResult, "joint_positions", sunk)
+    res = run(tracks, jm, camera_model="weak_perspective", theta_choice="first")
+    msg = [w for w in res.warnings if "fell through the floor" in w]
+    assert len(msg) == 1 and "at frame" in msg[0] and " m below it" in msg[0]
+
+
 def test_after_a_backtrack_the_whole_theta_candidates_are_compared_too(synthetic, monkeypatch):
     """When a pass of the per-phase choice had to backtrack, run_steps also simulates the
     whole-Theta candidates and keeps the closest to the NRSfM of all of them, with a warning;
