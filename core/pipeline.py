@@ -136,14 +136,16 @@ ROSW_TOLERANCES = (1e-3, 1e-5)
 #: leave 0.3-0.7 % and 10 % track noise 12-16 % (docs/evaluation.md).
 NOISY_RESIDUAL = 0.05
 #: ``run_steps(pass_choice=...)``: how the per-phase choice's runs with and without refined
-#: rest angles are compared.  ``"auto"``: by the 2D reprojection residual on clean tracks, by
-#: the whole-clip NRSfM score on noisy ones (above :data:`NOISY_RESIDUAL`).  At 20 % track
-#: noise the reprojection residuals of the passes differ by 0.1-3 % of 70-150 px, and picking
-#: by the NRSfM score took the walking dev set from 0.540 to 0.439 m (at 10 % noise 0.461 ->
-#: 0.465 m; docs/evaluation.md).  On clean tracks both rules picked the same pass on every
-#: dev cycle; the reprojection rule stays.
-PASS_CHOICES = ("auto", "reprojection", "nrsfm")
-PASS_CHOICE = "auto"
+#: rest angles are compared: ``"reprojection"`` (the default) by the 2D reprojection residual
+#: against the tracks; ``"nrsfm"`` by the whole-clip NRSfM score; ``"auto"`` by the
+#: reprojection on clean tracks and the NRSfM score on noisy ones (above
+#: :data:`NOISY_RESIDUAL`).  At 20 % track noise the passes' residuals differ by 0.1-3 % of
+#: 70-150 px, and ``"auto"`` took the walking dev set from 0.540 to 0.439 m (10 %: 0.461 ->
+#: 0.465 m), but the held-out lifts from 0.375 to 0.472 m (10 %: 0.297 -> 0.303, 30 %: 0.412
+#: -> 0.572 m), whose NRSfM is worse than the final motion at that noise; so it is an option,
+#: not the default (docs/evaluation.md).  On clean tracks all three pick the same.
+PASS_CHOICES = ("reprojection", "auto", "nrsfm")
+PASS_CHOICE = "reprojection"
 #: Default integrator of the inference simulations (``run_steps(integrator=...)``).
 INTEGRATOR = "rosw"
 
@@ -762,11 +764,12 @@ def run_steps(tracks: Tracks2D, model: ModelLike, *, body_height: Optional[float
         tolerances.
     pass_choice : {"auto", "reprojection", "nrsfm"}
         How the run with or without refinement is chosen (``refine`` > 0; beyond the paper).
-        ``"reprojection"``: the 2D reprojection residual against the tracks; ``"nrsfm"``: the
-        whole-clip NRSfM score (the last phase's, ``info["pass_nrsfm_mpjpe"]``); ``"auto"``
-        (default, :data:`PASS_CHOICE`): the reprojection on clean tracks, the NRSfM score on
-        noisy ones (residual above :data:`NOISY_RESIDUAL`), where the tracks' noise swamps
-        the passes' reprojection differences (``info["pass_choice"]``).
+        ``"reprojection"`` (default, :data:`PASS_CHOICE`): the 2D reprojection residual
+        against the tracks; ``"nrsfm"``: the whole-clip NRSfM score (the last phase's,
+        ``info["pass_nrsfm_mpjpe"]``); ``"auto"``: the reprojection on clean tracks, the NRSfM
+        score on noisy ones (residual above :data:`NOISY_RESIDUAL`), where the tracks' noise
+        swamps the passes' reprojection differences (``info["pass_choice"]``; better for the
+        walking dev set at 20 % noise, worse for the lifts).
     knn_rows : "auto", int or None
         Rows of ``D`` (the slowest DCT components) in the k-NN features (beyond the paper).
         ``"auto"`` (default): the model's setting (``knn["dct_rows"]``, all rows in the bundled

@@ -402,9 +402,12 @@ def test_refined_and_unrefined_runs_the_closer_in_2d_is_kept(synthetic, own_runs
     # "auto" on tracks counted as noisy: the offset step only
     import core.pipeline as pl
     monkeypatch.setattr(pl, "NOISY_RESIDUAL", -1.0)
-    info_n = {}
+    info_n, info_d = {}, {}
     run(tracks, jm, camera_model="weak_perspective", info=info_n, theta_choice="phase",
+        refine=1, pass_choice="auto")
+    run(tracks, jm, camera_model="weak_perspective", info=info_d, theta_choice="phase",
         refine=1)
+    assert info_d["pass_choice"] == "reprojection"                # the default, noisy or not
     assert info_n["refine_modes"] == ["offset"]
     assert set(info_n["pass_reprojection_px"]) == {"candidates", "refined"}
     # ... and the whole-clip NRSfM score picks the pass: the 2D residuals differ by noise.
