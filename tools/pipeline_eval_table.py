@@ -5,6 +5,7 @@
 One column per evaluation file found: the default rule (``pipeline_<cat>.json``, the pipeline's
 ``theta_choice="phase"``, ``refine=1``, ``integrator="rosw"``) and any kept runs of the other
 settings (``_offset``: the default before the Gauss-Newton refinement, 2026-12-21;
+``_31cycle_offset``: walking, the 31-cycle model before the SQP 5/1/2 refit, offset refinement;
 ``_dp5``: the same with the DP5 integrator and the earlier NRSfM-score guard of the
 refinement, 2026-12-20; ``_refine0``: the per-phase choice without rest-angle refinement, DP5;
 ``_best``, ``_first``).
@@ -82,6 +83,7 @@ def main(argv=None) -> int:
     for cat in ("walking", "lifting"):
         runs = [(lab, args.eval / f"pipeline_{cat}{suf}.json") for lab, suf in
                 (("phase (default)", ""), ("phase, offset refinement only", "_offset"),
+                 ("31-cycle model, offset refinement only", "_31cycle_offset"),
                  ("phase, DP5, 3D guard", "_dp5"),
                  ("phase, refine 0", "_refine0"), ("best", "_best"),
                  ("first (paper)", "_first"))]
