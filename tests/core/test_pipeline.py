@@ -683,6 +683,18 @@ def test_noisy_tracks_switch_the_knn_to_the_mean_pose(synthetic, own_runs):
         run(noisy, jm, camera_model="weak_perspective", theta_choice="first", knn_rows="all")
 
 
+def _greedy_to_the_end(body, thetas, edges, target, **kw):
+    """core.pipeline._greedy_phase_passes on the synthetic clip's frames, run to its result."""
+    from core import pipeline
+    gen = pipeline._greedy_phase_passes(body, thetas, edges, S.FPS, target, S.N_FRAMES,
+                                        rtol=1e-4, atol=1e-6, max_step=0.01, **kw)
+    while True:
+        try:
+            next(gen)
+        except StopIteration as stop:
+            return stop.value
+
+
 def test_a_phase_where_every_candidate_diverges_backtracks_one_phase(synthetic, monkeypatch):
     """Three phases; the third 'diverges' for every candidate (all members marked dead) when it
     starts from the state the second phase's winner leaves.  The pass re-chooses the second
@@ -701,13 +713,7 @@ def test_a_phase_where_every_candidate_diverges_backtracks_one_phase(synthetic, 
     target = motions[1].positions - motions[1].positions.mean(axis=1, keepdims=True)
 
     def greedy(**kw):
-        gen = pipeline._greedy_phase_passes(body, three, edges, S.FPS, target, S.N_FRAMES,
-                                            rtol=1e-4, atol=1e-6, max_step=0.01, **kw)
-        while True:
-            try:
-                next(gen)
-            except StopIteration as stop:
-                return stop.value
+        return _greedy_to_the_end(body, three, edges, target, **kw)
 
     (sim, chosen, _), = greedy()
     bad = np.concatenate([sim.q[edges[2]], sim.qd[edges[2]]])     # phase 2's winner's end
@@ -745,13 +751,7 @@ def test_a_candidate_that_falls_through_the_floor_counts_as_diverged(synthetic, 
     target = motions[1].positions - motions[1].positions.mean(axis=1, keepdims=True)
 
     def greedy():
-        gen = pipeline._greedy_phase_passes(body, cands, edges, S.FPS, target, S.N_FRAMES,
-                                            rtol=1e-4, atol=1e-6, max_step=0.01)
-        while True:
-            try:
-                next(gen)
-            except StopIteration as stop:
-                return stop.value
+        return _greedy_to_the_end(body, cands, edges, target)
 
     (sim, chosen, _), = greedy()
     c0 = chosen[0]
