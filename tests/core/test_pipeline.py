@@ -351,6 +351,39 @@ def test_rest_angle_refinement_undoes_a_shifted_rest_angle(synthetic):
         assert left.mean() < 0.5 * 0.15, (p, left)
 
 
+def test_a_refinement_trial_that_falls_through_the_floor_is_not_kept(synthetic, monkeypatch):
+    """The shifted-rest-angle case, with every refinement trial's joints lowered by 1 m (the
+    trials are the batches of more than one member; the score, centred per frame, cannot see
+    the drop): no trial is kept, so the refined run ends where the unrefined one does."""
+    from core import pipeline
+    from core.physics.simulate import SimulationResult
+    body, edges, th, truth, dofs, shifted = _shifted_rest_angles(synthetic)
+
+    def greedy(refine):
+        return _drain(pipeline._greedy_phase_simulation(
+            body, [shifted], edges, S.FPS, truth, S.N_FRAMES, rtol=1e-6, atol=1e-8,
+            max_step=0.01, refine=refine))
+
+    _, _, s0 = greedy(0)
+    orig = SimulationResult.joint_positions
+
+    def sinking(self, *a, **k):
+        pos = orig(self, *a, **k)
+        if pos.ndim == 4 and pos.shape[1] > 1:          # a batch of refinement trials
+            pos = pos.copy()
+            pos[..., 2] -= 1.0
+        return pos
+    monkeypatch.setattr(SimulationResult, "joint_positions", sinking)
+    sim3, _, s3 = greedy(3)
+    assert s3 == pytest.approx(s0, rel=1e-9)
+    for p, sp in enumerate(sim3.springs):
+        np.testing.assert_array_equal(sp.q_rest, shifted.q_rest[p])
+    # the check off: the same lowered trials are kept (they are closer)
+    monkeypatch.setattr(pipeline, "JOINT_FLOOR_DEPTH", np.inf)
+    _, _, s3_off = greedy(3)
+    assert s3_off[-1] < 0.5 * s0[-1]
+
+
 def test_one_gauss_newton_round_undoes_more_of_a_shifted_rest_angle_than_the_offset_step(
         synthetic):
     """The same shifted Theta, one refinement round per phase, both modes in lockstep: the
@@ -686,13 +719,9 @@ def test_noisy_tracks_switch_the_knn_to_the_mean_pose(synthetic, own_runs):
 def _greedy_to_the_end(body, thetas, edges, target, **kw):
     """core.pipeline._greedy_phase_passes on the synthetic clip's frames, run to its result."""
     from core import pipeline
-    gen = pipeline._greedy_phase_passes(body, thetas, edges, S.FPS, target, S.N_FRAMES,
-                                        rtol=1e-4, atol=1e-6, max_step=0.01, **kw)
-    while True:
-        try:
-            next(gen)
-        except StopIteration as stop:
-            return stop.value
+    return _drain(pipeline._greedy_phase_passes(body, thetas, edges, S.FPS, target,
+                                                S.N_FRAMES, rtol=1e-4, atol=1e-6,
+                                                max_step=0.01, **kw))
 
 
 def test_a_phase_where_every_candidate_diverges_backtracks_one_phase(synthetic, monkeypatch):
