@@ -35,9 +35,12 @@ MODEL_ITEMS = BUNDLED_MODELS + (
                            "jointmodel.npz, as 'python -m core train' writes it)"),
 )
 CAMERA_ITEMS = (
-    ('auto', "Auto", "Weak or full perspective, whichever explains the tracks better"),
+    ('auto', "Auto", "Weak perspective or a pinhole camera at the nominal 60 degree field of "
+                     "view, whichever explains the tracks better; the focal length is estimated "
+                     "only when that halves the residual"),
     ('weak_perspective', "Weak Perspective", "Orthographic camera with a per-frame scale"),
-    ('perspective', "Perspective", "Pinhole camera with a per-frame focal length"),
+    ('perspective', "Perspective", "Pinhole camera, one focal length for the clip estimated "
+                                   "from the tracks"),
 )
 
 INTEGRATOR_ITEMS = (

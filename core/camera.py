@@ -31,14 +31,26 @@ Camera models (world frame Z up; camera frame x right, y down, z forward = OpenC
     default (one value, solved jointly with all frames by eliminating the per-frame blocks:
     a Schur complement); ``zoom=True`` fits one focal per frame.
 
+``perspective`` at a known focal
+    The same model with ``f`` fixed (``focal_px``, or the nominal focal): Levenberg-Marquardt
+    over ``(rotation, C)`` per frame from the weak-perspective fit placed at that focal.  With
+    ``model="perspective"`` it is used when ``focal_px`` is given.
+
 ``auto`` (default)
-    Both are fitted and the per-clip model with the lower BIC (``n ln(RSS / n) + k ln n`` over
-    the frames both can fit, ``n`` residual coordinates, ``k`` parameters: 6 per frame for weak
-    perspective, 6 per frame + 1 shared focal (+1 per frame with ``zoom``) for perspective) wins.
-    BIC rather than AIC: one extra parameter must reduce the RSS by a factor ``n^(-1/n)`` to be
-    worth it, so noise alone picks perspective on weak-perspective data with probability
-    < 1 % (AIC: about 16 %).  A perspective fit whose focal runs to its upper bound (the data
-    are affine) also counts as weak perspective.
+    The weak-perspective model and the perspective model at the nominal (or given) focal have
+    the same 6 parameters per frame, so the one with the lower residual wins.  The focal is
+    estimated (one per clip, or per frame with ``zoom``) only when ``focal_px`` is not given and
+    that divides the residual sum of squares by :data:`FOCAL_GAIN` (2) or more, and the fit
+    does not run to its upper bound: the 3D a reconstruction gives is not exact, and the
+    residual its errors leave lets the focal run off along the focal / distance ambiguity.
+    Measured on seven held-out walking reconstructions (final error 0.28 m), 42 moving camera
+    paths each projected by weak and by full perspective (true focal 1663 px): the estimated
+    focal came out at 680-13700 px and put the camera 3.3 m (perspective data) and 10.3 m
+    (weak-perspective data) off on average, against 0.86-0.91 m for either fixed-focal model;
+    it cut the residual by 22 % at most (median 6 %), where with the true 3D it removes all of
+    it.  (Before, a per-clip BIC chose between the weak model and the estimated focal; it
+    assumes independent residuals, which the 3D's errors are not, and picked the estimated
+    focal on 11 of the 42 weak-perspective paths.)
 
 Degenerate frames (fewer than 4 visible points for weak perspective / 6 for perspective, or
 visible 3D points that are coplanar or collinear) are interpolated from their neighbours
@@ -78,6 +90,9 @@ MIN_POINTS = {"weak_perspective": 4, "perspective": 6}
 #: Smallest / largest singular value of the centred visible 3D points below which a frame's
 #: points count as coplanar (or collinear).
 PLANARITY_TOL = 1e-3
+#: ``model="auto"`` estimates the focal only when that divides the residual sum of squares by
+#: at least this factor (see the module docstring).
+FOCAL_GAIN = 2.0
 _EPS = 1e-12
 
 Progress = Optional[Callable[[float, str], None]]
@@ -521,6 +536,25 @@ def _fit_perspective(d: _Data, usable: np.ndarray, weak, *, zoom: bool,
                lambda st: _persp_cost(d, st), frames=usable, shared=not zoom, n_iter=60)
 
 
+def _fit_perspective_fixed(d: _Data, usable: np.ndarray, weak, f: float):
+    """The perspective model at the known focal ``f`` (pixels): Levenberg-Marquardt over
+    ``(rotation, C)`` per frame from the weak-perspective fit placed at that focal."""
+    F = len(usable)
+    logf = np.full(F, np.log(f))
+    state = {"R": weak["R"], "C": _weak_to_persp(d, weak, np.full(F, f)), "logf": logf}
+
+    def resid_jac(st):
+        r, J = _persp_resid_jac(d, st)
+        return r, J[..., :6]
+
+    def retract(st, delta):
+        return {"R": _so3_exp(delta[:, :3]) @ st["R"], "C": st["C"] + delta[:, 3:6],
+                "logf": st["logf"]}
+
+    return _lm(state, resid_jac, retract, lambda st: _persp_cost(d, st), frames=usable,
+               n_iter=60)
+
+
 # ---------------------------------------------------------------- filling and smoothing
 def _fill(valid: np.ndarray, pos: np.ndarray, rot: np.ndarray, logv: np.ndarray):
     """Interpolate invalid frames from their valid neighbours (hold at the ends)."""
@@ -609,16 +643,18 @@ def recover_camera_path(
         Canonical names of the J columns of ``world_joints``.  Default: ``tracks.joints`` when
         the counts agree, else all canonical joints when J = 21.
     model : {"auto", "weak_perspective", "perspective"}
-        See the module docstring (``"auto"``: per-clip BIC).
+        See the module docstring (``"auto"``: per clip, the lower residual).
     smooth : float
         Standard deviation (seconds) of the temporal smoothing of positions, rotations and
         scale / focal; 0 disables it.
     focal_px : float, optional
-        Nominal focal length (pixels) that places a weak-perspective camera at the distance
-        ``focal_px / scale`` (default :func:`nominal_focal_px` of the tracks' image size).
-        Ignored by the perspective model, which estimates its focal.
+        The camera's focal length (pixels) when it is known: it places a weak-perspective
+        camera at the distance ``focal_px / scale`` and is the perspective model's fixed focal.
+        Default :func:`nominal_focal_px` of the tracks' image size for those two uses, and the
+        perspective model estimates its focal (``model="perspective"``; ``"auto"`` when that
+        pays, see the module docstring).
     zoom : bool
-        Perspective only: one focal per frame instead of one per clip.
+        Perspective with an estimated focal only: one focal per frame instead of one per clip.
     progress : callable(fraction, message), optional
     should_cancel : callable() -> bool, optional
         Checked between stages; True raises :class:`CancelledError`.
@@ -678,25 +714,28 @@ def recover_camera_path(
     weak = _fit_weak(d, usable_w)
     chosen = "weak_perspective"
     persp = None
-    if model in ("auto", "perspective") and usable_p.any():
+    if model == "perspective" and usable_p.any():
         step(0.35, "camera: perspective fit (DLT + Levenberg-Marquardt)")
-        persp = _fit_perspective(d, usable_p, weak, zoom=zoom, logf_bounds=logf_bounds)
-        if model == "perspective":
-            chosen = "perspective"
-        else:
-            both = usable_w & usable_p
-            n = float(2 * d.n[both].sum())
-            floor = n * 1e-12  # (1e-6 px)^2 per coordinate: below is rounding
-            rss_w = max(float(_weak_cost(d, weak)[both].sum()), floor)
-            rss_p = max(float(_persp_cost(d, persp)[both].sum()), floor)
-            nb = int(both.sum())
-            k_w = 6 * nb
-            k_p = 6 * nb + (nb if zoom else 1)
-            bic_w = n * np.log(rss_w / n) + k_w * np.log(n)
-            bic_p = n * np.log(rss_p / n) + k_p * np.log(n)
-            at_bound = np.median(persp["logf"][both]) > logf_bounds[1] - 1e-3
-            if np.isfinite(bic_p) and bic_p < bic_w and not at_bound:
-                chosen = "perspective"
+        persp = (_fit_perspective(d, usable_p, weak, zoom=zoom, logf_bounds=logf_bounds)
+                 if focal_px is None else
+                 _fit_perspective_fixed(d, usable_p, weak, float(focal_px)))
+        chosen = "perspective"
+    elif model == "auto" and usable_p.any():
+        step(0.35, "camera: perspective fits (nominal focal; estimated focal)")
+        both = usable_w & usable_p
+        rss_w = float(_weak_cost(d, weak)[both].sum())
+        fixed = _fit_perspective_fixed(d, usable_p, weak, f_nom)
+        rss_f = float(_persp_cost(d, fixed)[both].sum())
+        # same parameter count (6 per frame): the lower residual wins
+        if np.isfinite(rss_f) and rss_f < rss_w:
+            chosen, persp = "perspective", fixed
+        if focal_px is None:
+            est = _fit_perspective(d, usable_p, weak, zoom=zoom, logf_bounds=logf_bounds)
+            rss_e = float(_persp_cost(d, est)[both].sum())
+            at_bound = np.median(est["logf"][both]) > logf_bounds[1] - 1e-3
+            if (np.isfinite(rss_e) and not at_bound
+                    and rss_e * FOCAL_GAIN < min(rss_w, rss_f)):
+                chosen, persp = "perspective", est
     step(0.7, f"camera: {chosen.replace('_', ' ')}; filling and smoothing")
     if chosen == "perspective":
         valid = usable_p

@@ -367,3 +367,57 @@ def test_walking_clip_random_weak_paths_report(walk):
           f"weak model chosen {int(res[:, 2].sum())}/12")
     assert res[:, 0].mean() < 0.3 and res[:, 1].mean() < 5.0
     assert res[:, 2].sum() >= 11  # BIC picks the true model (at most one slip in 12)
+
+
+# ----------------------------------------------- model choice with the 3D's own errors
+def _inexact(X, rng, size=0.03):
+    """X with a smooth, structured error of a few cm per joint, as a reconstruction has."""
+    F, J, _ = X.shape
+    t = np.linspace(0.0, 1.0, F)[:, None, None]
+    return X + size * (rng.normal(size=(1, J, 3)) + t * rng.normal(size=(1, J, 3)))
+
+
+def test_auto_keeps_a_fixed_focal_when_the_3d_is_not_exact(walk):
+    """With the 3D off by a few cm the free focal runs off along the focal / distance
+    ambiguity; auto compares the weak model with the perspective one at the nominal focal
+    (equal parameter counts) and does not estimate the focal."""
+    f_nom = nominal_focal_px(SIZE)
+    rng = np.random.default_rng(21)
+    X = walk.positions
+    est_pos, auto_pos, models = [], [], []
+    for i in range(6):
+        eyes = random_eyes(X, rng, moving=bool(i % 2))
+        if i < 3:
+            tr, R, _ = weak_tracks(X, walk.joints, eyes, focal=f_nom)
+        else:
+            tr, R = persp_tracks(X, walk.joints, eyes, focal=f_nom)
+        Xe = _inexact(X, rng)
+        auto = recover_camera_path(Xe, tr)
+        est = recover_camera_path(Xe, tr, model="perspective")
+        models.append(auto.model)
+        if auto.model == "perspective":
+            np.testing.assert_allclose(auto.focal_px, f_nom)   # the nominal one, fixed
+        assert abs(np.log(np.median(est.focal_px) / f_nom)) > 0.1   # the free focal is off
+        auto_pos.append(camera_path_errors(auto, truth_path(eyes, R))["position_m"])
+        est_pos.append(camera_path_errors(est, truth_path(eyes, R))["position_m"])
+    print(f"\n3D off by ~3 cm: camera position auto {np.mean(auto_pos):.2f} m, estimated "
+          f"focal {np.mean(est_pos):.2f} m; models {models}")
+    assert np.mean(auto_pos) < 0.5 * np.mean(est_pos)
+    assert models[:3].count("weak_perspective") >= 2 and models[3:].count("perspective") >= 2
+
+
+def test_a_known_focal_is_kept_fixed(walk):
+    rng = np.random.default_rng(12)
+    X = walk.positions[:60]
+    eyes = random_eyes(X, rng, moving=True, dist=(2.5, 6.0))
+    tr, R = persp_tracks(X, walk.joints, eyes, focal=1400.0)
+    for model in ("perspective", "auto"):
+        cam = recover_camera_path(X, tr, model=model, focal_px=1400.0, smooth=0.0)
+        assert cam.model == "perspective"
+        np.testing.assert_allclose(cam.focal_px, 1400.0)
+        err = camera_path_errors(cam, truth_path(eyes, R))
+        assert err["position_max_m"] < 1e-8 and err["angle_deg"] < 1e-8   # exact
+    # a wrong known focal is not corrected: the camera sits at the distance it implies
+    cam = recover_camera_path(X, tr, model="perspective", focal_px=1000.0, smooth=0.0)
+    np.testing.assert_allclose(cam.focal_px, 1000.0)
+    assert camera_path_errors(cam, truth_path(eyes, R))["position_m"] > 0.3
