@@ -100,6 +100,7 @@ def _run(args: argparse.Namespace) -> int:
     extra["knn_rows"] = parse_knn_rows(args.knn_rows)
     result = run(tracks, args.model, progress=progress, body_height=args.height,
                  body_mass=args.mass, n_neighbors=args.neighbors, camera_model=args.camera,
+                 camera_focal_px=args.focal_px,
                  theta_choice=args.theta_choice, timings=timings, info=info, **extra)
     out = Path(args.out)
     stem = args.stem or Path(args.tracks).stem
@@ -259,6 +260,9 @@ def main(argv: Optional[Sequence[str]] = None) -> int:
     rn.add_argument("--stem", help="output file stem (default: the tracks file's)")
     rn.add_argument("--camera", default="auto",
                     choices=("auto", "weak_perspective", "perspective"))
+    rn.add_argument("--focal-px", type=float, metavar="F",
+                    help="the camera's focal length in pixels, when known (kept fixed; default: "
+                         "a nominal 60 degree field of view)")
     rn.add_argument("--neighbors", type=int, help="k of the k-NN (default: the model's)")
     rn.add_argument("--refine", type=int, metavar="N",
                     help="rounds of rest-angle refinement per phase against the clip's NRSfM "

@@ -112,6 +112,10 @@ REFINE_MAX_STEP = 0.5
 #: Per-phase choice: when every candidate of a phase (from the third on) diverges, at most this
 #: many of the previous phase's other candidates are tried in its place (a backtrack).
 BACKTRACK_TRIES = 2
+#: ``theta_choice="phase"`` also simulates the whole-Theta candidates (the regression and
+#: every neighbour, as ``"best"``) and keeps the closest of all to the clip's NRSfM (beyond
+#: the paper; before, only after a backtrack).
+WHOLE_THETA_TOO = True
 #: A candidate run of the per-phase choice with a joint more than this far below the floor
 #: (m) has fallen through it -- the contact acts on the soles only, so a body that tips over
 #: sinks -- and counts as diverged (beyond the paper; the simulations' own check watches the
@@ -692,6 +696,7 @@ def run_steps(tracks: Tracks2D, model: ModelLike, *, body_height: Optional[float
               body_mass: float = 75.0, category: Optional[str] = None,
               n_neighbors: Optional[int] = None, warn_distance: Optional[float] = None,
               camera_model: str = "auto", camera_smooth: float = 0.1,
+              camera_focal_px: Optional[float] = None,
               timing: str = "auto", nrsfm_options: Optional[dict] = None,
               theta_choice: str = "phase", refine: int = REFINE,
               refine_modes: Union[str, Tuple[str, ...]] = "auto",
@@ -721,6 +726,9 @@ def run_steps(tracks: Tracks2D, model: ModelLike, *, body_height: Optional[float
     camera_model : {"auto", "weak_perspective", "perspective"}
     camera_smooth : float
         Temporal smoothing of the camera path, s (:func:`core.camera.recover_camera_path`).
+    camera_focal_px : float, optional
+        The camera's focal length in pixels when it is known (it then stays fixed; default:
+        the nominal 60 degree field of view of the image, :func:`core.camera.recover_camera_path`).
     timing : {"auto", "real", "warp"}
         ``"real"``: simulate in real time over the clip, phase boundaries at the regressed
         normalised edges; ``"warp"``: simulate over the regressed training duration and
@@ -740,8 +748,11 @@ def run_steps(tracks: Tracks2D, model: ModelLike, *, body_height: Optional[float
         batch, and keeps the closest (:func:`_greedy_phase_simulation`), on the regression's
         phase timing; falls back to ``"best"`` if it cannot run.  A phase (from the third on)
         where every candidate diverges re-chooses the phase before (a backtrack,
-        ``info["phase_backtracked"]``); the whole-Theta candidates of ``"best"`` are then
-        simulated too and the closest to the NRSfM of all is kept (beyond the paper).
+        ``info["phase_backtracked"]``).  The whole-Theta candidates of ``"best"`` are then
+        simulated too (always, with :data:`WHOLE_THETA_TOO`) and the closest to the NRSfM of
+        all is kept (beyond the paper; ``info["pass_used"]`` says which won): the per-phase
+        choice is greedy, and a phase's closest springs can leave a state the later phases do
+        not recover from.
     refine : int
         ``theta_choice="phase"`` only: rounds of rest-angle refinement per phase (see
         :func:`_greedy_phase_simulation`; beyond the paper).  With ``refine`` > 0 the per-phase
@@ -811,6 +822,10 @@ def run_steps(tracks: Tracks2D, model: ModelLike, *, body_height: Optional[float
             raise CancelledError("cancelled", path=src)
 
     _check_inputs(tracks, body_height, body_mass)
+    if camera_focal_px is not None and not (np.isfinite(camera_focal_px)
+                                            and float(camera_focal_px) > 0):
+        raise InvalidValueError(f"camera focal length must be > 0 pixels, got "
+                                f"{camera_focal_px}", path=tracks.source or None)
     if not (isinstance(refine_modes, str) and refine_modes == "auto"):
         refine_modes = tuple(refine_modes)
     bad = [m for m in refine_modes if m not in REFINE_MODES]
@@ -1027,6 +1042,7 @@ def run_steps(tracks: Tracks2D, model: ModelLike, *, body_height: Optional[float
             if info is not None:
                 info["refined"] = rounds_used
                 info["refine_mode"] = used_pass[1] if rounds_used else None
+                info["pass_used"] = name_of(used_pass)
                 info["pass_nrsfm_mpjpe"] = {name_of(r): v[2][-1] for r, _, v in sims}
                 info["pass_reprojection_px"] = {name_of(r): float(e)
                                                 for (r, _, _), e in zip(sims, px)}
@@ -1041,13 +1057,16 @@ def run_steps(tracks: Tracks2D, model: ModelLike, *, body_height: Optional[float
                 info["phase_choices"] = [labels[c] for c in chosen]
                 info["phase_nrsfm_mpjpe"] = ph_scores
                 info["phase_backtracked"] = redone
-            if redone:
-                # a backtrack means the phases' springs barely fit together: the whole-Theta
-                # candidates ("best") run too, and the closest to the NRSfM is kept
-                warn.append("every candidate's springs diverged in a later phase: phase(s) "
-                            f"{', '.join(str(i + 1) for i in redone)} of {P} were re-chosen "
-                            "(in a refinement pass or the unrefined one), and the whole-Theta "
-                            "candidates were compared too")
+            if redone or WHOLE_THETA_TOO:
+                # the whole-Theta candidates ("best") run too, and the closest to the NRSfM
+                # is kept: the per-phase choice is greedy, a phase's closest springs can leave
+                # a state the later phases cannot recover from (and after a backtrack the
+                # phases' springs barely fit together)
+                if redone:
+                    warn.append("every candidate's springs diverged in a later phase: "
+                                f"phase(s) {', '.join(str(i + 1) for i in redone)} of {P} "
+                                "were re-chosen (in a refinement pass or the unrefined one), "
+                                "and the whole-Theta candidates were compared too")
                 sp_ = sim.joint_positions()
                 scored.append((float(sequence_errors(sp_ - sp_.mean(axis=1, keepdims=True),
                                                      rough_c)["mpjpe"]), sim, used))
@@ -1104,8 +1123,10 @@ def run_steps(tracks: Tracks2D, model: ModelLike, *, body_height: Optional[float
         err, sim, used = min(scored, key=lambda x: x[0])
         if info is not None:
             info["candidate_nrsfm_mpjpe"] = {u[0]: e for e, _, u in scored}
-            if info.get("phase_backtracked") and not used[0].startswith("per phase"):
+            if ((info.get("phase_backtracked") or WHOLE_THETA_TOO)
+                    and not used[0].startswith("per phase")):
                 info["refined"], info["refine_mode"] = False, None   # a whole Theta won
+                info["pass_used"] = "whole Theta"
     if sim is None:
         first = failures[0]
         raise SolverError("the simulation diverged for every Theta candidate: "
@@ -1151,7 +1172,8 @@ def run_steps(tracks: Tracks2D, model: ModelLike, *, body_height: Optional[float
     camera = None
     try:
         camera = recover_camera_path(positions, tracks, joints=sk.JOINTS, model=camera_model,
-                                     smooth=camera_smooth, should_cancel=should_cancel)
+                                     smooth=camera_smooth, focal_px=camera_focal_px,
+                                     should_cancel=should_cancel)
     except SolverError as exc:
         warn.append(f"camera path not recovered: {exc.message}")
     clock.stop("camera")

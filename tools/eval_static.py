@@ -30,6 +30,7 @@ ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
 from core import evaluation_pipeline as ep  # noqa: E402
+from core.camera import recover_camera_path  # noqa: E402
 from core.jointmodel import JointModel  # noqa: E402
 from core.pipeline import REFINE_MODE_CHOICES as MODES  # noqa: E402
 from core.pipeline import run  # noqa: E402
@@ -57,6 +58,14 @@ def main(argv=None) -> int:
     ap.add_argument("--refine", type=int, default=1)
     ap.add_argument("--noise", type=float, default=0.0, help="2D noise, fraction of body height")
     ap.add_argument("--json", type=Path, help="write the rows and the mean here")
+    ap.add_argument("--moving", type=int, metavar="PATHS", default=0,
+                    help="instead of the static cameras: the harness's first PATHS random moving "
+                         "camera paths, spread over the selected sequences as the harness does "
+                         "(path j goes to sequence j mod n; the same seeds), with the camera "
+                         "path errors (the chosen model and weak perspective forced)")
+    ap.add_argument("--save", type=Path, metavar="DIR",
+                    help="write each run's simulated joints, the truth and the run's settings "
+                         "as DIR/<index>.npz (for studies of the later stages, e.g. the camera)")
     ap.add_argument("--jobs", type=int, default=1,
                     help="worker processes (default 1; the same numbers for any number)")
     args = ap.parse_args(argv)
@@ -67,30 +76,69 @@ def main(argv=None) -> int:
     tests = ep._test_sequences(JointModel.load(args.tests_from, category=args.category)
                                if args.tests_from else jm, clips, False)
 
-    def one(k: int) -> dict:
+    def one(k: int, j: int = -1) -> dict:
         seq = tests[k]
         fold = leave_out(jm, clips, [seq.clip])
         pos = seq.positions
-        tracks, _, _ = ep._static_tracks(seq, 0, "noise" if args.noise else None, args.noise)
+        if j < 0:
+            tracks, _, _ = ep._static_tracks(seq, 0, "noise" if args.noise else None,
+                                             args.noise)
+        else:           # the harness's moving_run
+            path = ep._camera(pos.mean(axis=1), np.random.default_rng([j, seq.index, 1]),
+                              moving=True)
+            tracks, _ = ep.project(pos, ep.sk.JOINTS, path, fps=seq.fps,
+                                   image_size=ep.IMAGE_SIZE, source=seq.label)
         info, tim = {}, {}
         c0 = time.process_time()
         res = run(tracks, fold, body_height=ep._height_of(pos), body_mass=jm.body_mass,
                   refine=args.refine, refine_modes=MODES[args.refine_mode], info=info,
                   timings=tim)
         e = ep.final_errors(res.positions, pos)
+        if args.save:
+            args.save.mkdir(parents=True, exist_ok=True)
+            np.savez(args.save / f"{k}.npz", positions=res.positions, truth=pos,
+                     nrsfm=res.nrsfm_positions, joints=np.array(res.joints),
+                     fps=seq.fps, label=seq.label, index=k, noise=args.noise)
         row = {"sequence": seq.label, "index": k, "paper": e["paper"], "mpjpe": e["mpjpe"],
-               "refine_mode": info.get("refine_mode"), "cpu_s": time.process_time() - c0,
+               "refine_mode": info.get("refine_mode"), "pass": info.get("pass_used"),
+               "cpu_s": time.process_time() - c0,
                "simulation_cpu_s": tim.get("simulation_cpu")}
+        cam_txt = ""
+        if j >= 0:
+            R, t = ep.rigid_transform(res.positions, pos)
+            weak = recover_camera_path(res.positions, tracks, joints=res.joints,
+                                       model="weak_perspective", smooth=0.1)
+            row["path"] = j
+            row["camera"] = ep.camera_path_errors(res.camera, path, transform=(R, t))
+            row["camera"]["model"] = res.camera.model
+            row["camera_weak"] = ep.camera_path_errors(weak, path, transform=(R, t))
+            cam_txt = (f"  path {j}: camera {row['camera']['position_m']:.2f} m "
+                       f"{row['camera']['angle_deg']:.1f} deg ({res.camera.model}), weak "
+                       f"{row['camera_weak']['position_m']:.2f} m")
         print(f"{seq.label:24s} final {e['paper']:.3f} m  MPJPE {e['mpjpe']:.3f} m  "
-              f"kept: {row['refine_mode'] or 'unrefined'}  simulation {tim['simulation_cpu']:.1f} s"
-              " CPU", flush=True)       # from the worker, as it finishes
+              f"kept: {row['pass'] or row['refine_mode'] or 'unrefined'}  simulation {tim['simulation_cpu']:.1f} s"
+              f" CPU{cam_txt}", flush=True)       # from the worker, as it finishes
         return row
 
     # the harness's runner: with --jobs N the sequences run in N forked processes
-    rows = ep._execute([(lambda k=k: one(k), str(k)) for k in _indices(args.sequences)],
+    ks = _indices(args.sequences)
+    if args.moving:
+        plan = [(ks[j % len(ks)], j) for j in range(args.moving)]
+    else:
+        plan = [(k, -1) for k in ks]
+    rows = ep._execute([(lambda k=k, j=j: one(k, j), f"{k}/{j}") for k, j in plan],
                        args.jobs, lambda _msg: None)
     mean = {k: float(np.mean([r[k] for r in rows])) for k in ("paper", "mpjpe")}
     print(f"MEAN ({len(rows)}) final {mean['paper']:.3f} m  MPJPE {mean['mpjpe']:.3f} m")
+    if args.moving:
+        for key in ("camera", "camera_weak"):
+            mean[key] = {m: float(np.mean([r[key][m] for r in rows]))
+                         for m in ("position_m", "angle_deg")}
+        mean["perspective_chosen"] = sum(r["camera"]["model"] == "perspective" for r in rows)
+        print(f"camera path: {mean['camera']['position_m']:.3f} m "
+              f"{mean['camera']['angle_deg']:.2f} deg (perspective chosen on "
+              f"{mean['perspective_chosen']} of {len(rows)}); weak perspective forced "
+              f"{mean['camera_weak']['position_m']:.3f} m {mean['camera_weak']['angle_deg']:.2f} deg")
     if args.json:
         args.json.write_text(json.dumps({"settings": vars(args) | {"json": str(args.json),
                                                                    "data": str(data)},

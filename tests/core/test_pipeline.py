@@ -843,6 +843,7 @@ def test_after_a_backtrack_the_whole_theta_candidates_are_compared_too(synthetic
     whole-Theta candidates and keeps the closest to the NRSfM of all of them, with a warning;
     without a backtrack it does not (the per-phase result stands alone)."""
     from core import pipeline
+    monkeypatch.setattr(pipeline, "WHOLE_THETA_TOO", False)
     jm, motions, _ = synthetic
     tracks, _, _ = _tracks(motions[1], seed=1)
     orig = pipeline._greedy_phase_passes
@@ -864,3 +865,55 @@ def test_after_a_backtrack_the_whole_theta_candidates_are_compared_too(synthetic
     assert info["theta_source"] == min(scores, key=scores.get)
     assert info["phase_backtracked"] == [1]
     assert any("were re-chosen" in w for w in res.warnings)
+
+
+def test_the_whole_theta_candidates_compete_with_the_per_phase_choice(synthetic, monkeypatch):
+    """WHOLE_THETA_TOO: the per-phase choice is compared with every whole-Theta candidate by
+    the NRSfM score, without a warning; a per-phase result spoilt on purpose (every joint angle
+    off by 0.4 rad) loses to a whole Theta, which run_steps then reports."""
+    import dataclasses
+
+    from core import pipeline
+    jm, motions, _ = synthetic
+    tracks, _, _ = _tracks(motions[1], seed=1)
+    info: dict = {}
+    res = run(tracks, jm, camera_model="weak_perspective", info=info, refine=0)
+    scores = info["candidate_nrsfm_mpjpe"]
+    assert len(scores) >= 2 and sum(k.startswith("per phase") for k in scores) == 1
+    assert info["theta_source"] == min(scores, key=scores.get)
+    assert not any("re-chosen" in w for w in res.warnings)
+    orig = pipeline._greedy_phase_passes
+
+    def spoilt(*a, **k):
+        out = yield from orig(*a, **k)
+        bad = []
+        for o in out:
+            q = o[0].q.copy()
+            q[:, 6:] += 0.4
+            bad.append((dataclasses.replace(o[0], q=q),) + tuple(o[1:]))
+        return bad
+
+    monkeypatch.setattr(pipeline, "_greedy_phase_passes", spoilt)
+    info2: dict = {}
+    run(tracks, jm, camera_model="weak_perspective", info=info2, refine=0)
+    s2 = info2["candidate_nrsfm_mpjpe"]
+    per_phase = next(v for k, v in s2.items() if k.startswith("per phase"))
+    assert per_phase > min(s2.values())
+    assert not info2["theta_source"].startswith("per phase")
+    assert info2["pass_used"] == "whole Theta"
+    monkeypatch.setattr(pipeline, "WHOLE_THETA_TOO", False)
+    info3: dict = {}
+    run(tracks, jm, camera_model="weak_perspective", info=info3, refine=0)
+    assert "candidate_nrsfm_mpjpe" not in info3
+    assert info3["theta_source"].startswith("per phase")     # the spoilt one stands alone
+
+
+def test_a_known_focal_reaches_the_camera_and_a_bad_one_is_refused_up_front(synthetic):
+    jm, motions, _ = synthetic
+    tracks, _, _ = _tracks(motions[1], seed=1)
+    res = run(tracks, jm, camera_model="perspective", camera_focal_px=1234.0, refine=0)
+    assert res.camera.model == "perspective"
+    np.testing.assert_allclose(res.camera.focal_px, 1234.0)
+    for bad in (0.0, -5.0, float("nan")):
+        with pytest.raises(InvalidValueError, match="focal length"):
+            next(run_steps(tracks, jm, camera_focal_px=bad))
