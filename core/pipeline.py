@@ -49,6 +49,9 @@ How Theta meets a new subject (documented choices the paper leaves open)
   a finite-difference Jacobian over all 23 rest angles (``"gauss-newton"``).  The run without
   refinement and one run per mode are compared over the whole clip by their 2D reprojection
   residual against the tracks (per-frame weak-perspective cameras), and the closest is kept.
+  The whole-Theta candidates (each simulated over the whole clip) then compete with that
+  result by the same NRSfM closeness (:data:`WHOLE_THETA_TOO`): the per-phase choice is
+  greedy.
 * **Integrator** (``integrator``): a Rosenbrock-W method with the contact and joint damping
   implicit (:mod:`core.physics.rosw`; beyond the paper; the default), which takes longer steps
   on the stiff contact, or Dormand-Prince 5(4) as in the paper and the training.
