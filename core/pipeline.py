@@ -1136,7 +1136,9 @@ def run_steps(tracks: Tracks2D, model: ModelLike, *, body_height: Optional[float
                           + "; ".join(f"{f.message} (frame {f.frame})" for f in failures),
                           path=src, frame=first.frame)
     reg_failed = any(f.message.startswith("k-NN regression") for f in failures)
-    if failures and (theta_choice == "first" or reg_failed):
+    # (the per-phase result replaces the regression anyway: no warning when it is kept)
+    if failures and (theta_choice == "first"
+                     or (reg_failed and not used[0].startswith("per phase"))):
         warn.append(f"the simulation of the k-NN regressed Theta diverged at frame "
                     f"{failures[0].frame}; used the {used[0]} instead")
     if used[2] == "warp" and abs(np.log(ratio)) > np.log(WARP_RATIO):

@@ -917,3 +917,42 @@ def test_a_known_focal_reaches_the_camera_and_a_bad_one_is_refused_up_front(synt
     for bad in (0.0, -5.0, float("nan")):
         with pytest.raises(InvalidValueError, match="focal length"):
             next(run_steps(tracks, jm, camera_focal_px=bad))
+
+
+def test_a_diverged_regression_is_reported_only_when_a_whole_theta_replaces_it(synthetic,
+                                                                              monkeypatch):
+    """With the whole-Theta candidates on every clip, the regression's own whole-clip run can
+    diverge while the per-phase result is kept: no warning then; when a neighbour's whole
+    Theta is kept instead, the warning says so."""
+    import dataclasses
+
+    from core import pipeline
+    jm, motions, _ = synthetic
+    tracks, _, _ = _tracks(motions[1], seed=1)
+    orig_clip = pipeline.simulate_clip
+    orig_pp = pipeline._greedy_phase_passes
+
+    def regression_diverges(body, theta, *a, **k):
+        if getattr(regression_diverges, "first", True):
+            regression_diverges.first = False
+            raise SolverError("diverged on purpose", frame=3)
+        return (yield from orig_clip(body, theta, *a, **k))
+
+    def spoilt(*a, **k):
+        out = yield from orig_pp(*a, **k)
+        return [(dataclasses.replace(o[0], q=o[0].q + np.r_[np.zeros(6), np.full(23, 0.4)]),)
+                + tuple(o[1:]) for o in out]
+
+    for spoil in (False, True):
+        regression_diverges.first = True
+        monkeypatch.setattr(pipeline, "simulate_clip", regression_diverges)
+        if spoil:
+            monkeypatch.setattr(pipeline, "_greedy_phase_passes", spoilt)
+        info: dict = {}
+        res = run(tracks, jm, camera_model="weak_perspective", info=info, refine=0)
+        assert not any(k.startswith("k-NN regression") for k in info["candidate_nrsfm_mpjpe"])
+        warned = any("regressed Theta diverged" in w for w in res.warnings)
+        per_phase = info["theta_source"].startswith("per phase")
+        assert warned == (not per_phase)
+        if spoil:
+            assert warned and any(info["theta_source"] in w for w in res.warnings)
