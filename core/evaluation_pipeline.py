@@ -346,6 +346,16 @@ def _static_tracks(seq: "_TestSeq", seed: int, kind: Optional[str] = None, level
     return tracks, truth_cam, path
 
 
+def _moving_tracks(seq: "_TestSeq", j: int):
+    """``(tracks, truth_cam, path)``: the sequence seen along the harness's moving camera
+    path ``j`` (noise-free)."""
+    path = _camera(seq.positions.mean(axis=1), np.random.default_rng([j, seq.index, 1]),
+                   moving=True)
+    tracks, truth_cam = project(seq.positions, sk.JOINTS, path, fps=seq.fps,
+                                image_size=IMAGE_SIZE, source=seq.label)
+    return tracks, truth_cam, path
+
+
 def _camera(centres: np.ndarray, rng: np.random.Generator, moving: bool) -> SynthCameraPath:
     return random_camera_path(centres, rng, moving=moving,
                               focal_px=nominal_focal_px(IMAGE_SIZE), image_size=IMAGE_SIZE)
@@ -450,24 +460,30 @@ def _run_one(tracks, truth_world: np.ndarray, truth_cam: np.ndarray, jm: JointMo
     except MonoKineticsError as exc:  # pragma: no cover - the pipeline built the same body
         m["feet"]["contact_error"] = str(exc)
     if cam_path is not None:
-        if res.camera is None:
-            m["camera"] = {"failed": "camera path not recovered"}
-        else:
-            R, t = rigid_transform(res.positions, truth_world)
-            m["camera"] = camera_path_errors(res.camera, cam_path, transform=(R, t))
-            m["camera"]["model"] = res.camera.model
-            if res.camera.model != "weak_perspective":
-                # the camera model the input was made with, forced (same smoothing)
-                from .camera import recover_camera_path
-                try:
-                    weak = recover_camera_path(res.positions, tracks, joints=res.joints,
-                                               model="weak_perspective", smooth=0.1)
-                    m["camera_weak"] = camera_path_errors(weak, cam_path, transform=(R, t))
-                except MonoKineticsError as exc:
-                    m["camera_weak"] = {"failed": str(exc)}
-            else:
-                m["camera_weak"] = dict(m["camera"])
+        m.update(_camera_metrics(res, tracks, truth_world, cam_path))
     return m, (res if keep else None)
+
+
+def _camera_metrics(res, tracks, truth_world: np.ndarray, cam_path: SynthCameraPath) -> dict:
+    """``camera`` (the recovered path against the truth, after the body's rigid alignment)
+    and ``camera_weak`` (weak perspective forced, the model the input was made with; the same
+    smoothing) of one run."""
+    if res.camera is None:
+        return {"camera": {"failed": "camera path not recovered"}}
+    R, t = rigid_transform(res.positions, truth_world)
+    out = {"camera": camera_path_errors(res.camera, cam_path, transform=(R, t))}
+    out["camera"]["model"] = res.camera.model
+    if res.camera.model == "weak_perspective":
+        out["camera_weak"] = dict(out["camera"])
+        return out
+    from .camera import recover_camera_path
+    try:
+        weak = recover_camera_path(res.positions, tracks, joints=res.joints,
+                                   model="weak_perspective", smooth=0.1)
+        out["camera_weak"] = camera_path_errors(weak, cam_path, transform=(R, t))
+    except MonoKineticsError as exc:
+        out["camera_weak"] = {"failed": str(exc)}
+    return out
 
 
 # ----------------------------------------------------------------------------------------------
@@ -1042,10 +1058,7 @@ def run_pipeline_evaluation(jm: JointModel, clips, settings: Optional[PipelineEv
         return _run_one(tracks, seq.positions, truth_cam, fold, **kw)
 
     def moving_run(seq: _TestSeq, fold: JointModel, j: int, kw: dict):
-        rng = np.random.default_rng([j, seq.index, 1])
-        path = _camera(seq.positions.mean(axis=1), rng, moving=True)
-        tracks, truth_cam = project(seq.positions, sk.JOINTS, path, fps=seq.fps,
-                                    image_size=IMAGE_SIZE, source=seq.label)
+        tracks, truth_cam, path = _moving_tracks(seq, j)
         return _run_one(tracks, seq.positions, truth_cam, fold, cam_path=path, **kw)
 
     for i, seq in enumerate(tests):

@@ -1126,8 +1126,7 @@ def run_steps(tracks: Tracks2D, model: ModelLike, *, body_height: Optional[float
         err, sim, used = min(scored, key=lambda x: x[0])
         if info is not None:
             info["candidate_nrsfm_mpjpe"] = {u[0]: e for e, _, u in scored}
-            if ((info.get("phase_backtracked") or WHOLE_THETA_TOO)
-                    and not used[0].startswith("per phase")):
+            if not used[0].startswith("per phase"):
                 info["refined"], info["refine_mode"] = False, None   # a whole Theta won
                 info["pass_used"] = "whole Theta"
     if sim is None:

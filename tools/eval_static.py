@@ -30,7 +30,6 @@ ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
 from core import evaluation_pipeline as ep  # noqa: E402
-from core.camera import recover_camera_path  # noqa: E402
 from core.jointmodel import JointModel  # noqa: E402
 from core.pipeline import REFINE_MODE_CHOICES as MODES  # noqa: E402
 from core.pipeline import run  # noqa: E402
@@ -84,10 +83,7 @@ def main(argv=None) -> int:
             tracks, _, _ = ep._static_tracks(seq, 0, "noise" if args.noise else None,
                                              args.noise)
         else:           # the harness's moving_run
-            path = ep._camera(pos.mean(axis=1), np.random.default_rng([j, seq.index, 1]),
-                              moving=True)
-            tracks, _ = ep.project(pos, ep.sk.JOINTS, path, fps=seq.fps,
-                                   image_size=ep.IMAGE_SIZE, source=seq.label)
+            tracks, _, path = ep._moving_tracks(seq, j)
         info, tim = {}, {}
         c0 = time.process_time()
         res = run(tracks, fold, body_height=ep._height_of(pos), body_mass=jm.body_mass,
@@ -105,13 +101,8 @@ def main(argv=None) -> int:
                "simulation_cpu_s": tim.get("simulation_cpu")}
         cam_txt = ""
         if j >= 0:
-            R, t = ep.rigid_transform(res.positions, pos)
-            weak = recover_camera_path(res.positions, tracks, joints=res.joints,
-                                       model="weak_perspective", smooth=0.1)
             row["path"] = j
-            row["camera"] = ep.camera_path_errors(res.camera, path, transform=(R, t))
-            row["camera"]["model"] = res.camera.model
-            row["camera_weak"] = ep.camera_path_errors(weak, path, transform=(R, t))
+            row.update(ep._camera_metrics(res, tracks, pos, path))
             cam_txt = (f"  path {j}: camera {row['camera']['position_m']:.2f} m "
                        f"{row['camera']['angle_deg']:.1f} deg ({res.camera.model}), weak "
                        f"{row['camera_weak']['position_m']:.2f} m")
