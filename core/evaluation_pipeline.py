@@ -452,6 +452,7 @@ def _run_one(tracks, truth_world: np.ndarray, truth_cam: np.ndarray, jm: JointMo
         "scale": scale,
         "reprojection_px": float(res.reprojection_px),
         "warnings": len(res.warnings),
+        "search_to_output_joint_change_m": info.get("search_to_output_joint_change_m"),
         "seconds": tim.get("total"),
         "seconds_cpu": tim.get("total_cpu"),
     }

@@ -137,6 +137,16 @@ MIN_STEP = BODY_MIN_STEP
 #: reference, they keep the joints within 0.8 mm and the GRF within 7 N (of 5 kN peaks) in a
 #: third of DP5's steps.
 ROSW_TOLERANCES = (1e-3, 1e-5)
+#: Tolerances (rtol, atol) of the candidate search with ``integrator="rosw"`` (``"phase"`` and
+#: ``"best"``): the per-phase choice, its refinements and the whole-Theta candidates are
+#: integrated at these, and only the motion kept is integrated again, from the same initial
+#: state with the same springs and contact, at :data:`ROSW_TOLERANCES` for the output (beyond
+#: the paper; None: the search runs at :data:`ROSW_TOLERANCES` too).  The search compares
+#: candidates by joint positions, which these keep within a few mm of a tight reference, while
+#: the contact forces the output reports need the finer tolerance (at 1e-2 the GRF of a
+#: 25-frame phase was up to 700 N off, at 1e-3 up to 120 N); 40 % less CPU time on the
+#: walking dev set, 0.210 -> 0.208 m (docs/evaluation.md).
+SEARCH_TOLERANCES = (1e-2, 1e-4)
 #: ``knn_rows="auto"``: tracks whose NRSfM reprojection residual exceeds this fraction of
 #: their 2D body height count as noisy, and the k-NN uses only the first DCT row of ``D``
 #: (the mean pose; :meth:`core.jointmodel.JointModel.features`).  Noise-free projections
@@ -579,6 +589,21 @@ def simulate_clip(body: BodyModel, theta: Theta, edges: np.ndarray, fps: float, 
                             phase_times=edges[1:-1] / fps, contact=contact)
 
 
+def _resimulate(body: BodyModel, sim: SimulationResult, tol: dict,
+                should_cancel: Cancel = None) -> SimulationResult:
+    """``sim`` integrated again from its first state with its springs, phase times and
+    contact at the tolerances ``tol`` (:data:`SEARCH_TOLERANCES`); a failure is a
+    :class:`SolverError` with the frame."""
+    out = simulate(body, sim.q[0], sim.qd[0], sim.t, list(sim.springs), sim.contact,
+                   phase_times=np.asarray(sim.phase_times, dtype=float), rtol=tol["rtol"],
+                   atol=tol["atol"], max_step=tol["max_step"], min_step=MIN_STEP,
+                   integrator=tol["integrator"], should_cancel=should_cancel)
+    bad = ~(np.isfinite(out.q).all(axis=1) & np.isfinite(out.qd).all(axis=1))
+    if bad.any():
+        raise SolverError("simulation produced NaN/inf states", frame=int(np.argmax(bad)))
+    return out
+
+
 def warp_simulation(sim: SimulationResult, n_frames: int, fps: float) -> SimulationResult:
     """The states of ``sim`` resampled onto ``n_frames`` frames at ``fps`` (same start and end).
 
@@ -844,6 +869,11 @@ def run_steps(tracks: Tracks2D, model: ModelLike, *, body_height: Optional[float
                   else ROSW_TOLERANCES)
     tol = dict(rtol=rtol, atol=atol, max_step=jm.simulation["max_step"],
                integrator=integrator)
+    tol_search = tol
+    if integrator == "rosw" and theta_choice != "first" and SEARCH_TOLERANCES is not None:
+        tol_search = dict(tol, rtol=float(SEARCH_TOLERANCES[0]),
+                          atol=float(SEARCH_TOLERANCES[1]))
+    raw_of: Dict[int, Tuple[SimulationResult, int]] = {}   # id(sim) -> (unwarped, its frames)
     F, P = tracks.n_frames, jm.n_phases
     min_frames = 2 * P + 1
     if F < min_frames:
@@ -1007,7 +1037,8 @@ def run_steps(tracks: Tracks2D, model: ModelLike, *, body_height: Optional[float
             # lockstep.  The whole clip decides (a refinement that helps one phase can spoil
             # the phases after it)
             back: dict = {}
-            gen = _greedy_phase_passes(body, thetas, edges, tracks.fps, rough_c, F, **tol,
+            gen = _greedy_phase_passes(body, thetas, edges, tracks.fps, rough_c, F,
+                                       **tol_search,
                                        passes=passes, should_cancel=should_cancel,
                                        backtracked=back)
             name = ("closest springs per phase" + (", with and without refined rest angles"
@@ -1040,6 +1071,7 @@ def run_steps(tracks: Tracks2D, model: ModelLike, *, body_height: Optional[float
             by_px = by_px and bool(np.all(np.isfinite(px)))
             key = px if by_px else [v[2][-1] for _, _, v in sims]
             used_pass, sim, (_, chosen, ph_scores) = sims[int(np.argmin(key))]
+            raw_of[id(sim)] = (sims[int(np.argmin(key))][2][0], F_sim)
             redone = sorted({q_ for v_ in back.values() for q_ in v_})   # in any pass
             rounds_used = not np.isscalar(used_pass)
             if info is not None:
@@ -1092,7 +1124,7 @@ def run_steps(tracks: Tracks2D, model: ModelLike, *, body_height: Optional[float
         except MonoKineticsError as exc:
             failures.append(SolverError(f"{what}: invalid Theta ({exc})", frame=0))
             continue
-        gen = simulate_clip(body, theta, edges, tracks.fps, **tol,
+        gen = simulate_clip(body, theta, edges, tracks.fps, **tol_search,
                             should_cancel=should_cancel)
         try:
             while True:
@@ -1111,8 +1143,10 @@ def run_steps(tracks: Tracks2D, model: ModelLike, *, body_height: Optional[float
             yield step(0.5 + 0.005 * (a_i + 1)), (
                 f"simulation ({what}) diverged at frame {fail}; trying the next candidate")
             continue
+        raw = sim
         if F_sim != F:
             sim = warp_simulation(sim, F, tracks.fps)
+        raw_of[id(sim)] = (raw, F_sim)
         used = (what, fractions_to_edges(fr, F), mode)
         if theta_choice == "first":
             break
@@ -1140,6 +1174,21 @@ def run_steps(tracks: Tracks2D, model: ModelLike, *, body_height: Optional[float
                      or (reg_failed and not used[0].startswith("per phase"))):
         warn.append(f"the simulation of the k-NN regressed Theta diverged at frame "
                     f"{failures[0].frame}; used the {used[0]} instead")
+    if tol_search is not tol and id(sim) in raw_of:
+        # the motion kept, integrated again at the output tolerances (SEARCH_TOLERANCES)
+        raw, F_raw = raw_of[id(sim)]
+        yield step(0.85), "simulation: the motion kept, at the output tolerance"
+        try:
+            fine = _resimulate(body, raw, tol, should_cancel)
+        except SolverError as exc:
+            warn.append(f"the motion kept diverged at frame {exc.frame} when integrated again "
+                        f"at the output tolerance (rtol {tol['rtol']:g}); its forces and "
+                        f"torques are those of the search (rtol {tol_search['rtol']:g})")
+        else:
+            if info is not None:
+                moved = np.linalg.norm(fine.joint_positions() - raw.joint_positions(), axis=-1)
+                info["search_to_output_joint_change_m"] = float(np.nanmax(moved))
+            sim = warp_simulation(fine, F, tracks.fps) if F_raw != F else fine
     if used[2] == "warp" and abs(np.log(ratio)) > np.log(WARP_RATIO):
         warn.append(f"the clip lasts {clip_s:.2f} s, {ratio:.2f} x the {jm.category} training "
                     f"sequences it resembles: their simulated motion was time-warped onto it "

@@ -98,7 +98,9 @@ def main(argv=None) -> int:
         row = {"sequence": seq.label, "index": k, "paper": e["paper"], "mpjpe": e["mpjpe"],
                "refine_mode": info.get("refine_mode"), "pass": info.get("pass_used"),
                "cpu_s": time.process_time() - c0,
-               "simulation_cpu_s": tim.get("simulation_cpu")}
+               "simulation_cpu_s": tim.get("simulation_cpu"),
+               "search_to_output_joint_change_m": info.get("search_to_output_joint_change_m"),
+               "warnings": list(res.warnings)}
         cam_txt = ""
         if j >= 0:
             row["path"] = j

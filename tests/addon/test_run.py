@@ -18,10 +18,17 @@ file with the same settings, and the baked keys must equal its arrays.
 Tolerances: keys are float32 in Blender: torques / forces up to ~1e4 -> ``rtol=1e-6`` plus a
 small ``atol``; evaluated bone heads ``BONE_ATOL = 1e-3`` m as in test_bake.py (the bake's rigidity
 tolerance and float32 matrix chains).  Blender and pytest run the same numpy and the same code but
-not bit-identically (Blender sets up its own floating-point / threading environment; measured
-differences 4.2e-8 m in the NRSfM and final positions, 5.3e-6 N m in torques, 7.3e-5 N in GRF):
-``PIPELINE_ATOL`` allows ~20x that, with ``rtol=1e-6``.  The modal and the synchronous Run in
-one Blender process must agree exactly.
+not bit-identically (Blender sets up its own floating-point / threading environment).  Before the
+coarse candidate search (``core.pipeline.SEARCH_TOLERANCES``) the measured differences were
+4.2e-8 m in the NRSfM and final positions, 5.3e-6 N m in torques, 7.3e-5 N in GRF.  The search
+integrates at rtol 1e-2, where a last-bit difference can flip one step's acceptance; the
+refinement's rest angles then differ in their last digits, and the output moves by 0.16 mm
+(positions), 0.7 mrad (q), 0.08 N m (torques), 1.4 N of 1240 N (GRF) and 1.7 mm (camera), with
+the same choices.  ``PIPELINE_ATOL`` allows about 10x that; the k-NN (before any simulation)
+keeps ``rel=1e-6``.  A Run with other settings (body size, model, camera, refinement) differs by
+centimetres.  The results box and the baked keys are compared with the Run's own saved Result,
+exactly (float32 keys); the modal and the synchronous Run in one Blender process must agree
+exactly.
 """
 from __future__ import annotations
 
@@ -46,8 +53,9 @@ FRAMES = [1, 12, 24, 36, 48]
 PREFS = dict(default_body_height=1.82, default_body_mass=81.0, default_model="lifting",
              default_grf_scale=800.0, default_torque_scale=400.0)
 BONE_ATOL = 1e-3  # m
-PIPELINE_ATOL = dict(positions=1e-6, nrsfm_positions=1e-6, q=1e-6, torques=1e-4,
-                     foot_forces=2e-3)  # m, m, m or rad, N m, N (module docstring)
+PIPELINE_ATOL = dict(positions=2e-3, nrsfm_positions=2e-3, q=7e-3, torques=1.0,
+                     foot_forces=15.0)  # m, m, m or rad, N m, N (module docstring)
+CAMERA_ATOL = 2e-2  # m
 ROLES = dict(armature=1, ground=1, grf=2, torque=12, camera=1, camera_path=1, nrsfm=1,
              nrsfm_joint=21)
 
@@ -205,9 +213,9 @@ def test_panels_follow_the_workflow(scenario):
                                                             if d[0] == "prop"}
 
 
-def test_results_box_after_the_run(scenario, expected):
+def test_results_box_after_the_run(scenario):
     labels = _labels(scenario["draw_after_run"]["MONOKINETICS_PT_result"])
-    res = expected
+    res = Result.load_npz(scenario["run_result_npz"])     # the Run's own Result
     G = 9.80665
     total = res.foot_forces[:, :, 2].sum(axis=1).max()
     assert f"{res.n_frames} frames at 30 fps ({res.n_frames / 30:.2f} s), lifting" in labels
@@ -372,14 +380,14 @@ def test_run_result_is_the_pipelines(scenario, expected):
         np.testing.assert_allclose(a, b, rtol=1e-6, atol=atol, err_msg=name)
         worst[name] = float(np.nanmax(np.abs(a - b)))
     np.testing.assert_allclose(got.camera.position, expected.camera.position, rtol=1e-6,
-                               atol=1e-5)
+                               atol=CAMERA_ATOL)
     assert got.knn_distance == pytest.approx(expected.knn_distance, rel=1e-6)
     print("\nRun inside Blender vs the pipeline here, max |difference|: "
           + ", ".join(f"{k} {v:.2g}" for k, v in worst.items()))
 
 
-def test_keys_equal_the_result(scenario, expected):
-    res = expected
+def test_keys_equal_the_result(scenario):
+    res = Result.load_npz(scenario["run_result_npz"])     # the Run's own Result
     r = scenario["run"]
     keys = r["armature"]["keys"]
     F = res.n_frames

@@ -956,3 +956,60 @@ def test_a_diverged_regression_is_reported_only_when_a_whole_theta_replaces_it(s
         assert warned == (not per_phase)
         if spoil:
             assert warned and any(info["theta_source"] in w for w in res.warnings)
+
+
+def test_the_kept_motion_is_integrated_again_at_the_output_tolerance(synthetic, monkeypatch):
+    """SEARCH_TOLERANCES: the candidates are compared at the coarse search tolerance, and the
+    motion kept is integrated again -- same first state, springs, phase times and contact --
+    at ROSW_TOLERANCES; the Result holds that run.  A re-integration that fails keeps the
+    search's motion with a warning; SEARCH_TOLERANCES = None and theta_choice="first" do not
+    integrate twice."""
+    from core import pipeline
+    from core.physics.simulate import simulate
+    jm, motions, _ = synthetic
+    tracks, _, _ = _tracks(motions[1], seed=1)
+    seen = []
+    orig = pipeline._resimulate
+
+    def spy(body, sim, tol, should_cancel=None):
+        out = orig(body, sim, tol, should_cancel)
+        seen.append((body, sim, tol, out))
+        return out
+
+    monkeypatch.setattr(pipeline, "_resimulate", spy)
+    info: dict = {}
+    res = run(tracks, jm, camera_model="weak_perspective", info=info, refine=0)
+    assert len(seen) == 1
+    body, raw, tol, out = seen[0]
+    assert (tol["rtol"], tol["atol"]) == pipeline.ROSW_TOLERANCES
+    assert raw.t.size == res.q.shape[0]          # no time warp on this clip
+    # an independent integration of the kept springs at the output tolerance
+    ref = simulate(body, raw.q[0], raw.qd[0], raw.t, list(raw.springs), raw.contact,
+                   phase_times=raw.phase_times, rtol=pipeline.ROSW_TOLERANCES[0],
+                   atol=pipeline.ROSW_TOLERANCES[1], max_step=jm.simulation["max_step"],
+                   min_step=pipeline.MIN_STEP, integrator="rosw")
+    np.testing.assert_allclose(res.q, ref.q, atol=1e-9)
+    np.testing.assert_allclose(res.foot_forces, np.stack([ref.grf("l"), ref.grf("r")], 1),
+                               atol=1e-6)
+    # the search's own run (rtol 1e-2) is a different integration of the same motion
+    change = np.abs(raw.q - res.q).max()
+    assert 1e-7 < change < 0.2, change
+    assert 0.0 < info["search_to_output_joint_change_m"] < 0.05
+
+    def fails(body, sim, tol, should_cancel=None):
+        seen.append(sim)
+        raise SolverError("diverged on purpose", frame=7)
+
+    seen.clear()
+    monkeypatch.setattr(pipeline, "_resimulate", fails)
+    res2 = run(tracks, jm, camera_model="weak_perspective", refine=0)
+    np.testing.assert_allclose(res2.q, seen[0].q)
+    assert any("diverged at frame 7 when integrated again" in w for w in res2.warnings)
+
+    seen.clear()
+    monkeypatch.setattr(pipeline, "_resimulate", spy)
+    run(tracks, jm, camera_model="weak_perspective", refine=0, theta_choice="first")
+    monkeypatch.setattr(pipeline, "SEARCH_TOLERANCES", None)
+    info3: dict = {}
+    run(tracks, jm, camera_model="weak_perspective", refine=0, info=info3)
+    assert not seen and "search_to_output_joint_change_m" not in info3
