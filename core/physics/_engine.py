@@ -901,6 +901,10 @@ class RHS:
         self.single = None
         self.buffers = BufferCache(self.md)
         self.pool = _batch.Pool()
+        #: batches smaller than this take the composite-rigid-body path whatever
+        #: :data:`ABA_MIN_BATCH` and :data:`BATCH_MIN` say (set by an integrator that needs the
+        #: mass matrix, :data:`core.physics.rosw.CRBA_BELOW`); 0: the size thresholds decide
+        self.crba_below = 0
 
     def __call__(self, t: float, y: np.ndarray) -> np.ndarray:
         md = self.md
@@ -914,7 +918,7 @@ class RHS:
             self.last_y, self.last = y, self.single
             self.last_aug = self.single.aug
             return out
-        if y.shape[0] >= BATCH_MIN:
+        if y.shape[0] >= max(BATCH_MIN, self.crba_below):
             qdd, st = self._b.rhs(self.bd, self.bsprings, self.contact, y, self.pool)
             self.last_y, self.last, self.last_aug = y, st, None
             out = np.empty(y.shape)
@@ -926,7 +930,7 @@ class RHS:
         if self.contact is not None:
             _, f_ext, f_seg = contact_wrenches(md, st, self.contact)
         tau = self.springs.torques(st)
-        if st.B >= ABA_MIN_BATCH:
+        if st.B >= max(ABA_MIN_BATCH, self.crba_below):
             qdd = aba(md, st, tau, f_ext, f_seg=f_seg)
             aug = None
         else:

@@ -59,6 +59,9 @@ def integrate_phase(integrator: str, rhs, model: BodyModel, springs: SpringParam
     # evaluation at the same state (``rhs.engine``: the engine RHS behind a wrapper)
     source = getattr(rhs, "engine", rhs)
     source = source if hasattr(source, "linearisation") else None
+    if source is not None and hasattr(source, "crba_below"):
+        from .rosw import CRBA_BELOW
+        source.crba_below = CRBA_BELOW
     return rosw34(rhs, BodyDamping(model, springs, contact, source=source), t0, y, times, **kw)
 
 

@@ -233,3 +233,31 @@ def test_a_member_that_holds_the_shared_step_down_is_parked_and_finished_alone(m
         assert dev < 1e-3, (b, dev)
         if b != 1:
             assert dev < np.abs(shared.q[:, b] - own.q).max()
+
+
+def test_rosw_batches_below_crba_below_take_the_mass_matrix_path(model, monkeypatch):
+    """The integration sets the right-hand side's ``crba_below`` (CRBA_BELOW): a batch of 20
+    (above the articulated-body threshold) then evaluates through the composite-rigid-body
+    path, whose mass matrix the linearisation reuses; the states equal those of the
+    articulated-body path (CRBA_BELOW = 0) to rounding amplified by the step control."""
+    from core.physics import rosw
+    from core.physics.simulate import _state_rhs, integrate_phase
+    assert BATCH_MIN < 20 < rosw.CRBA_BELOW
+    q0, qd0, sets, ct = _walk(model)
+    rng = np.random.default_rng(5)
+    B = 20
+    Q = q0 + rng.normal(0, 0.01, (B, 29))
+    Q[:, 2] = q0[2]
+    y0 = np.concatenate([Q, np.repeat(qd0[None], B, 0)], axis=1)
+    t = np.linspace(0.0, 0.1, 6)
+    out = {}
+    for below in (rosw.CRBA_BELOW, 0):
+        monkeypatch.setattr(rosw, "CRBA_BELOW", below)
+        rhs = _state_rhs(model, sets[0], ct)
+        Y = integrate_phase("rosw", rhs, model, sets[0], ct, 0.0, y0, t, rtol=1e-4,
+                            atol=1e-6)
+        assert rhs.crba_below == below
+        assert (rhs.linearisation(rhs.last_y) is not None) == (below > B)
+        out[below] = Y
+    # joint angles and root position (the same dynamics; steps may differ in the last digits)
+    np.testing.assert_allclose(out[0][..., :29], out[max(out)][..., :29], atol=1e-5)
