@@ -54,7 +54,9 @@ How Theta meets a new subject (documented choices the paper leaves open)
   greedy.
 * **Integrator** (``integrator``): a Rosenbrock-W method with the contact and joint damping
   implicit (:mod:`core.physics.rosw`; beyond the paper; the default), which takes longer steps
-  on the stiff contact, or Dormand-Prince 5(4) as in the paper and the training.
+  on the stiff contact, or Dormand-Prince 5(4) as in the paper and the training.  With
+  Rosenbrock-W the candidate search runs at the coarse :data:`SEARCH_TOLERANCES` and only the
+  motion kept is integrated again at :data:`ROSW_TOLERANCES` for the output.
 * **Divergence**: when the simulation of the regressed Theta diverges, each neighbour's own
   Theta is tried in order of distance (a warning says so); when all diverge a
   :class:`~core.errors.SolverError` names the frame where the first attempt failed.
@@ -144,8 +146,9 @@ ROSW_TOLERANCES = (1e-3, 1e-5)
 #: the paper; None: the search runs at :data:`ROSW_TOLERANCES` too).  The search compares
 #: candidates by joint positions, which these keep within a few mm of a tight reference, while
 #: the contact forces the output reports need the finer tolerance (at 1e-2 the GRF of a
-#: 25-frame phase was up to 700 N off, at 1e-3 up to 120 N); 40 % less CPU time on the
-#: walking dev set, 0.210 -> 0.208 m (docs/evaluation.md).
+#: 25-frame phase was up to 700 N off, at 1e-3 up to 120 N).  The 100-frame timing walk
+#: 77.5 -> 36.5 s CPU; walking test cycles 0.290 -> 0.285 m, dev set 0.210 -> 0.218 m, lifts
+#: 0.188 -> 0.184 m (docs/evaluation.md, seventh session).
 SEARCH_TOLERANCES = (1e-2, 1e-4)
 #: ``knn_rows="auto"``: tracks whose NRSfM reprojection residual exceeds this fraction of
 #: their 2D body height count as noisy, and the k-NN uses only the first DCT row of ``D``
@@ -592,8 +595,8 @@ def simulate_clip(body: BodyModel, theta: Theta, edges: np.ndarray, fps: float, 
 def _resimulate(body: BodyModel, sim: SimulationResult, tol: dict,
                 should_cancel: Cancel = None) -> SimulationResult:
     """``sim`` integrated again from its first state with its springs, phase times and
-    contact at the tolerances ``tol`` (:data:`SEARCH_TOLERANCES`); a failure is a
-    :class:`SolverError` with the frame."""
+    contact at the tolerances ``tol`` (the output's, :data:`ROSW_TOLERANCES`, after a search
+    at :data:`SEARCH_TOLERANCES`); a failure is a :class:`SolverError` with the frame."""
     out = simulate(body, sim.q[0], sim.qd[0], sim.t, list(sim.springs), sim.contact,
                    phase_times=np.asarray(sim.phase_times, dtype=float), rtol=tol["rtol"],
                    atol=tol["atol"], max_step=tol["max_step"], min_step=MIN_STEP,
@@ -822,7 +825,10 @@ def run_steps(tracks: Tracks2D, model: ModelLike, *, body_height: Optional[float
     info : dict, optional
         Filled with ``neighbours`` (training-sequence indices), ``neighbour_clips``,
         ``neighbour_distances`` (normalised), ``theta_source`` (which candidate was simulated),
-        ``phase_edges`` (frames) and ``scale`` (body size factor applied to the reconstruction).
+        ``phase_edges`` (frames) and ``scale`` (body size factor applied to the reconstruction);
+        after a coarse search (:data:`SEARCH_TOLERANCES`) also
+        ``search_to_output_joint_change_m``, the largest joint displacement between the
+        search's run of the motion kept and its output integration.
     should_cancel : callable() -> bool, optional
         Polled between and inside stages; True raises :class:`CancelledError`.
 
