@@ -148,8 +148,17 @@ ROSW_TOLERANCES = (1e-3, 1e-5)
 #: the contact forces the output reports need the finer tolerance (at 1e-2 the GRF of a
 #: 25-frame phase was up to 700 N off, at 1e-3 up to 120 N).  The 100-frame timing walk
 #: 77.5 -> 36.5 s CPU; walking test cycles 0.290 -> 0.285 m, dev set 0.210 -> 0.218 m, lifts
-#: 0.188 -> 0.184 m (docs/evaluation.md, seventh session).
+#: 0.188 -> 0.184 m with the whole-clip second integration; with :data:`SECOND_INTEGRATION`
+#: per phase 0.272 / 0.212 / 0.185 m (docs/evaluation.md, seventh session).
 SEARCH_TOLERANCES = (1e-2, 1e-4)
+#: How the per-phase result reaches the output tolerance after a coarse search: ``"per
+#: phase"`` (each phase kept is integrated again at the output tolerance from the run's state
+#: before the next phase's candidates start from it, so the choice is made on the motion the
+#: output holds) or ``"whole"`` (integrated again over the whole clip, like a whole-Theta
+#: winner, which can move a walk by decimetres at the far end).  "per phase" against "whole":
+#: walking test cycles 0.281 -> 0.272 m, dev set 0.218 -> 0.212 m, lifts 0.184 -> 0.185 m,
+#: the same simulation time (docs/evaluation.md, seventh session).
+SECOND_INTEGRATION = "per phase"
 #: ``knn_rows="auto"``: tracks whose NRSfM reprojection residual exceeds this fraction of
 #: their 2D body height count as noisy, and the k-NN uses only the first DCT row of ``D``
 #: (the mean pose; :meth:`core.jointmodel.JointModel.features`).  Noise-free projections
@@ -235,7 +244,9 @@ def _greedy_phase_passes(body: BodyModel, thetas: List[Theta], edges: np.ndarray
                          max_step: float, min_step: float = MIN_STEP,
                          passes: Tuple = (0,), integrator: str = "dp5",
                          should_cancel: Cancel = None,
-                         backtracked: Optional[dict] = None) -> Generator[int, None, list]:
+                         backtracked: Optional[dict] = None,
+                         fine_tol: Optional[Tuple[float, float]] = None
+                         ) -> Generator[int, None, list]:
     """Phase by phase, the spring set (of ``thetas``) that keeps the motion closest to the
     clip's NRSfM ``rough_c`` (F, 21, 3), centred per frame -- for several passes at once.
 
@@ -418,6 +429,24 @@ def _greedy_phase_passes(body: BodyModel, thetas: List[Theta], edges: np.ndarray
                         break
                     if best[0] >= before:
                         break
+                if fine_tol is not None:
+                    # the phase kept, integrated again at the output tolerance from the run's
+                    # state, so the next phase starts where the output will be
+                    sp_b = best[1]
+                    one = SpringParams(kappa=sp_b.kappa[None], q_rest=sp_b.q_rest[None],
+                                       damping=sp_b.damping[None])
+                    try:
+                        fb = simulate_batch(body, start[None], t_all[frames], [one], contact,
+                                            rtol=fine_tol[0], atol=fine_tol[1],
+                                            max_step=max_step, min_step=min_step,
+                                            should_cancel=should_cancel,
+                                            integrator=integrator)
+                    except SolverError:
+                        fb = None
+                    if fb is not None and fb.alive[0]:
+                        fpos = positions(fb, one, contact, frames)[:, 0]
+                        if not _through_floor(fpos[:, None], floor)[0]:
+                            best = (score(fpos), sp_b, fb.q[:, 0], fb.qd[:, 0], fpos)
                 run_.chosen.append(c)
                 run_.scores.append(best[0])
                 run_.springs.append(best[1])
@@ -1043,10 +1072,13 @@ def run_steps(tracks: Tracks2D, model: ModelLike, *, body_height: Optional[float
             # lockstep.  The whole clip decides (a refinement that helps one phase can spoil
             # the phases after it)
             back: dict = {}
+            per_phase_fine = tol_search is not tol and SECOND_INTEGRATION == "per phase"
             gen = _greedy_phase_passes(body, thetas, edges, tracks.fps, rough_c, F,
                                        **tol_search,
                                        passes=passes, should_cancel=should_cancel,
-                                       backtracked=back)
+                                       backtracked=back,
+                                       fine_tol=((tol["rtol"], tol["atol"]) if per_phase_fine
+                                                 else None))
             name = ("closest springs per phase" + (", with and without refined rest angles"
                                                    if len(passes) > 1 else ""))
             while True:
@@ -1077,7 +1109,8 @@ def run_steps(tracks: Tracks2D, model: ModelLike, *, body_height: Optional[float
             by_px = by_px and bool(np.all(np.isfinite(px)))
             key = px if by_px else [v[2][-1] for _, _, v in sims]
             used_pass, sim, (_, chosen, ph_scores) = sims[int(np.argmin(key))]
-            raw_of[id(sim)] = (sims[int(np.argmin(key))][2][0], F_sim)
+            if not per_phase_fine:
+                raw_of[id(sim)] = (sims[int(np.argmin(key))][2][0], F_sim)
             redone = sorted({q_ for v_ in back.values() for q_ in v_})   # in any pass
             rounds_used = not np.isscalar(used_pass)
             if info is not None:

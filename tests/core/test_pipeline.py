@@ -968,6 +968,7 @@ def test_the_kept_motion_is_integrated_again_at_the_output_tolerance(synthetic, 
     from core.physics.simulate import simulate
     jm, motions, _ = synthetic
     tracks, _, _ = _tracks(motions[1], seed=1)
+    monkeypatch.setattr(pipeline, "SECOND_INTEGRATION", "whole")
     seen = []
     orig = pipeline._resimulate
 
@@ -1013,3 +1014,63 @@ def test_the_kept_motion_is_integrated_again_at_the_output_tolerance(synthetic, 
     info3: dict = {}
     run(tracks, jm, camera_model="weak_perspective", refine=0, info=info3)
     assert not seen and "search_to_output_joint_change_m" not in info3
+
+
+def test_per_phase_second_integration_keeps_the_output_on_the_searched_path(synthetic,
+                                                                           monkeypatch):
+    """SECOND_INTEGRATION = "per phase": every phase the per-phase choice keeps is integrated
+    again at ROSW_TOLERANCES from the run's own state, so the per-phase result is one
+    continuous integration of its springs at the output tolerance (an independent simulate
+    reproduces it) and is not integrated a second time over the whole clip."""
+    import dataclasses
+
+    from core import pipeline
+    from core.physics.simulate import simulate
+    jm, motions, _ = synthetic
+    tracks, _, _ = _tracks(motions[1], seed=1)
+    assert pipeline.SECOND_INTEGRATION == "per phase"
+    got = []
+    orig_pp = pipeline._greedy_phase_passes
+
+    def spy(body, *a, **k):
+        assert k["fine_tol"] == pipeline.ROSW_TOLERANCES
+        out = yield from orig_pp(body, *a, **k)
+        got.append((body, out))
+        return out
+
+    monkeypatch.setattr(pipeline, "_greedy_phase_passes", spy)
+    whole = []
+    orig_rs = pipeline._resimulate
+
+    def rs(body, sim, tol, should_cancel=None):
+        whole.append(sim)
+        out = orig_rs(body, sim, tol, should_cancel)
+        # a whole-Theta winner would be kept: make the per-phase result win
+        return dataclasses.replace(out, q=out.q + np.r_[np.zeros(6), np.full(23, 0.4)])
+
+    monkeypatch.setattr(pipeline, "_resimulate", rs)
+    info: dict = {}
+    res = run(tracks, jm, camera_model="weak_perspective", info=info, refine=0)
+    assert info["theta_source"].startswith("per phase")
+    body, out = got[0]
+    sim = out[0][0]
+    np.testing.assert_allclose(res.q, sim.q)            # no second whole-clip integration
+    assert not any(w is sim for w in whole)
+    ref = simulate(body, sim.q[0], sim.qd[0], sim.t, list(sim.springs), sim.contact,
+                   phase_times=sim.phase_times, rtol=pipeline.ROSW_TOLERANCES[0],
+                   atol=pipeline.ROSW_TOLERANCES[1], max_step=jm.simulation["max_step"],
+                   min_step=pipeline.MIN_STEP, integrator="rosw")
+    np.testing.assert_allclose(sim.q, ref.q, atol=1e-6)
+    # the search's own tolerance alone would not reproduce the fine run
+    monkeypatch.setattr(pipeline, "SECOND_INTEGRATION", "whole")
+    coarse = []
+
+    def keep(body, *a, **k):
+        assert k["fine_tol"] is None
+        out = yield from orig_pp(body, *a, **k)
+        coarse.append(out[0][0])
+        return out
+
+    monkeypatch.setattr(pipeline, "_greedy_phase_passes", keep)
+    run(tracks, jm, camera_model="weak_perspective", refine=0)
+    assert np.abs(coarse[0].q - ref.q).max() > 1e-5
