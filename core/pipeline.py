@@ -319,8 +319,8 @@ def _greedy_phase_passes(body: BodyModel, thetas: List[Theta], edges: np.ndarray
     contact = None
     cts = [th.contact(0.0) for th in thetas]
 
-    def simulate(y0, sp, ct, frames):
-        return simulate_batch(body, y0, t_all[frames], [sp], ct, rtol=rtol, atol=atol,
+    def simulate(y0, sp, ct, frames, tols=(rtol, atol)):
+        return simulate_batch(body, y0, t_all[frames], [sp], ct, rtol=tols[0], atol=tols[1],
                               max_step=max_step, min_step=min_step,
                               should_cancel=should_cancel, integrator=integrator,
                               park_stragglers=True)
@@ -436,11 +436,7 @@ def _greedy_phase_passes(body: BodyModel, thetas: List[Theta], edges: np.ndarray
                     one = SpringParams(kappa=sp_b.kappa[None], q_rest=sp_b.q_rest[None],
                                        damping=sp_b.damping[None])
                     try:
-                        fb = simulate_batch(body, start[None], t_all[frames], [one], contact,
-                                            rtol=fine_tol[0], atol=fine_tol[1],
-                                            max_step=max_step, min_step=min_step,
-                                            should_cancel=should_cancel,
-                                            integrator=integrator)
+                        fb = simulate(start[None], one, contact, frames, tols=fine_tol)
                     except SolverError:
                         fb = None
                     if fb is not None and fb.alive[0]:
@@ -463,9 +459,9 @@ def _greedy_phase_passes(body: BodyModel, thetas: List[Theta], edges: np.ndarray
         if run_.failed is not None:
             out.append(run_.failed)
             continue
-        bad = ~(np.isfinite(run_.q).all(axis=1) & np.isfinite(run_.qd).all(axis=1))
-        if bad.any():
-            err_ = SolverError("simulation produced NaN/inf states", frame=int(np.argmax(bad)))
+        bad = _first_non_finite(run_.q, run_.qd)
+        if bad is not None:
+            err_ = SolverError("simulation produced NaN/inf states", frame=bad)
             if run_ is runs[0]:
                 raise err_
             out.append(err_)
@@ -474,6 +470,12 @@ def _greedy_phase_passes(body: BodyModel, thetas: List[Theta], edges: np.ndarray
                                      springs=run_.springs, phase_times=edges[1:-1] / fps,
                                      contact=contact), run_.chosen, run_.scores))
     return out
+
+
+def _first_non_finite(q: np.ndarray, qd: np.ndarray) -> Optional[int]:
+    """The first frame of states (F, 29) with a NaN/inf, or None."""
+    bad = ~(np.isfinite(q).all(axis=1) & np.isfinite(qd).all(axis=1))
+    return int(np.argmax(bad)) if bad.any() else None
 
 
 def _through_floor(pos: np.ndarray, floor: float = 0.0) -> np.ndarray:
@@ -614,9 +616,9 @@ def simulate_clip(body: BodyModel, theta: Theta, edges: np.ndarray, fps: float, 
         if not last:
             y_q, y_qd = part.q[-1], part.qd[-1]
         yield p, part
-    bad = ~(np.isfinite(q).all(axis=1) & np.isfinite(qd).all(axis=1))
-    if bad.any():
-        raise SolverError("simulation produced NaN/inf states", frame=int(np.argmax(bad)))
+    bad = _first_non_finite(q, qd)
+    if bad is not None:
+        raise SolverError("simulation produced NaN/inf states", frame=bad)
     return SimulationResult(t=np.arange(F) / fps, q=q, qd=qd, model=body, springs=springs,
                             phase_times=edges[1:-1] / fps, contact=contact)
 
@@ -630,9 +632,9 @@ def _resimulate(body: BodyModel, sim: SimulationResult, tol: dict,
                    phase_times=np.asarray(sim.phase_times, dtype=float), rtol=tol["rtol"],
                    atol=tol["atol"], max_step=tol["max_step"], min_step=MIN_STEP,
                    integrator=tol["integrator"], should_cancel=should_cancel)
-    bad = ~(np.isfinite(out.q).all(axis=1) & np.isfinite(out.qd).all(axis=1))
-    if bad.any():
-        raise SolverError("simulation produced NaN/inf states", frame=int(np.argmax(bad)))
+    bad = _first_non_finite(out.q, out.qd)
+    if bad is not None:
+        raise SolverError("simulation produced NaN/inf states", frame=bad)
     return out
 
 
@@ -904,10 +906,9 @@ def run_steps(tracks: Tracks2D, model: ModelLike, *, body_height: Optional[float
                   else ROSW_TOLERANCES)
     tol = dict(rtol=rtol, atol=atol, max_step=jm.simulation["max_step"],
                integrator=integrator)
-    tol_search = tol
-    if integrator == "rosw" and theta_choice != "first" and SEARCH_TOLERANCES is not None:
-        tol_search = dict(tol, rtol=float(SEARCH_TOLERANCES[0]),
-                          atol=float(SEARCH_TOLERANCES[1]))
+    coarse = integrator == "rosw" and theta_choice != "first" and SEARCH_TOLERANCES is not None
+    tol_search = (dict(tol, rtol=float(SEARCH_TOLERANCES[0]), atol=float(SEARCH_TOLERANCES[1]))
+                  if coarse else tol)
     raw_of: Dict[int, Tuple[SimulationResult, int]] = {}   # id(sim) -> (unwarped, its frames)
     F, P = tracks.n_frames, jm.n_phases
     min_frames = 2 * P + 1
@@ -1072,7 +1073,7 @@ def run_steps(tracks: Tracks2D, model: ModelLike, *, body_height: Optional[float
             # lockstep.  The whole clip decides (a refinement that helps one phase can spoil
             # the phases after it)
             back: dict = {}
-            per_phase_fine = tol_search is not tol and SECOND_INTEGRATION == "per phase"
+            per_phase_fine = coarse and SECOND_INTEGRATION == "per phase"
             gen = _greedy_phase_passes(body, thetas, edges, tracks.fps, rough_c, F,
                                        **tol_search,
                                        passes=passes, should_cancel=should_cancel,
@@ -1213,7 +1214,7 @@ def run_steps(tracks: Tracks2D, model: ModelLike, *, body_height: Optional[float
                      or (reg_failed and not used[0].startswith("per phase"))):
         warn.append(f"the simulation of the k-NN regressed Theta diverged at frame "
                     f"{failures[0].frame}; used the {used[0]} instead")
-    if tol_search is not tol and id(sim) in raw_of:
+    if coarse and id(sim) in raw_of:
         # the motion kept, integrated again at the output tolerances (SEARCH_TOLERANCES)
         raw, F_raw = raw_of[id(sim)]
         yield step(0.85), "simulation: the motion kept, at the output tolerance"
