@@ -217,6 +217,13 @@ TAN_MIN = 64
 ABA_MIN_BATCH = 12
 #: batches of at least this many states use the structure-of-arrays engine (:mod:`._batch`)
 BATCH_MIN = 12
+#: batches below this many states (and single states with per-member parameters) take
+#: :mod:`._small` (the single-state arrangement with a batch axis: fewest numpy calls,
+#: composite-rigid-body mass matrix), and so do batches below :attr:`RHS.crba_below`.  A
+#: right-hand side with contact, ms, best of 7 x 100, few-state / batch-first CRBA / default
+#: path: 2 states 0.30 / 0.55 / 0.51, 3: 0.34 / 0.59 / 0.55, 6: 0.50 / 0.84 / 0.78, 12: 0.97 /
+#: 1.13 / 1.28 (ABA), 20: 1.18 / 1.50 / 1.35, 27: 1.51 / 1.77 / 1.40
+SMALL_BELOW = 20
 #: segment x batch sizes up to this (every batch of this engine) build the spatial inertias
 #: by one feature matmul
 FEATS_MAX = NSEG * (BATCH_MIN - 1)
@@ -899,11 +906,13 @@ class RHS:
         self.bd = _batch.batch_data(self.md)
         self.bsprings = _batch.Springs(self.springs)
         self.single = None
+        self.small: dict = {}                          # batch size -> _small.Small
         self.buffers = BufferCache(self.md)
         self.pool = _batch.Pool()
-        #: batches smaller than this take the composite-rigid-body path whatever
-        #: :data:`ABA_MIN_BATCH` and :data:`BATCH_MIN` say (set by an integrator that needs the
-        #: mass matrix, :data:`core.physics.rosw.CRBA_BELOW`); 0: the size thresholds decide
+        #: batches smaller than this take a composite-rigid-body path (the few-state one of
+        #: :mod:`._small`) whatever :data:`SMALL_BELOW`, :data:`ABA_MIN_BATCH` and
+        #: :data:`BATCH_MIN` say (set by an integrator that needs the mass matrix,
+        #: :data:`core.physics.rosw.CRBA_BELOW`); 0: the size thresholds decide
         self.crba_below = 0
 
     def __call__(self, t: float, y: np.ndarray) -> np.ndarray:
@@ -917,6 +926,17 @@ class RHS:
             out[0, NDOF:] = self.single(y[0], self.springs, self.contact)
             self.last_y, self.last = y, self.single
             self.last_aug = self.single.aug
+            return out
+        if y.shape[0] < max(SMALL_BELOW, self.crba_below):
+            B = y.shape[0]
+            sm = self.small.get(B)
+            if sm is None:
+                from ._small import Small
+                sm = self.small[B] = Small(md, B)
+            out = np.empty(y.shape)
+            out[:, :NDOF] = y[:, NDOF:]
+            out[:, NDOF:] = sm(y, self.springs, self.contact)
+            self.last_y, self.last, self.last_aug = y, sm, sm.aug
             return out
         if y.shape[0] >= max(BATCH_MIN, self.crba_below):
             qdd, st = self._b.rhs(self.bd, self.bsprings, self.contact, y, self.pool)
@@ -944,8 +964,8 @@ class RHS:
 
     def linearisation(self, y: np.ndarray):
         """``(M, S, cpos)`` of the last evaluation when it was at ``y`` itself (the same
-        array) and went through the mass matrix (the single-state path and the composite-
-        rigid-body path of batches below :data:`ABA_MIN_BATCH`), else None: the mass matrix
+        array) and went through the mass matrix (the single-state, few-state and composite-
+        rigid-body paths), else None: the mass matrix
         (B, 29, 29), the world-frame motion subspaces (B, 29, 6) (angular, linear at the
         origin) and the contact points (B, P, 3), all copies in DOF order.  Lets a
         linearisation at an accepted state (:class:`core.physics.rosw.BodyDamping`) skip the
@@ -959,9 +979,12 @@ class RHS:
         if isinstance(st, State):
             S[:, 3:] = np.swapaxes(st.S.reshape(NSEG * 3, B, 6)[REAL], 0, 1)
             cpos = np.swapaxes(st.cpos, 0, 1).copy()
-        else:                                   # the single-state path
+        elif st is self.single:                 # the single-state path
             S[0, 3:] = st.S39[REAL]
             cpos = st.last[3][None].copy()
+        else:                                   # the few-state path
+            S[:, 3:] = st.S39[:, REAL]
+            cpos = st.last[3].copy()
         S[:, 0:3, 3:] = np.eye(3)               # root translation
         return M, S[:, EXT_OF_DOF], cpos
 
@@ -974,10 +997,14 @@ class RHS:
             e = self._b.state_energy(self.bd, st)
         elif isinstance(st, State):
             e = state_energy(self.md, st)
-        else:                                   # the single-state path: (V, IV, com, cpos)
+        elif st is self.single:                 # the single-state path: (V, IV, com, cpos)
             V, IV, com, _ = st.last
             e = np.array([0.5 * float(np.vdot(V, IV))
                           - float(self.md.mass @ (com @ self.md.gravity))])
+        else:                                   # the few-state path: the same, batched
+            V, IV, com, _ = st.last
+            e = 0.5 * np.einsum("bsk,bsk->b", V, IV[..., 0]) - (com @ self.md.gravity) @ \
+                self.md.mass
         return e + self.springs.energy(y[:, :NDOF])
 
     def contact_heights(self, y: np.ndarray) -> np.ndarray:
@@ -988,7 +1015,9 @@ class RHS:
             return st.cpos[2].T
         if isinstance(st, State):
             return st.cpos[..., 2].T
-        return st.last[3][None, :, 2]
+        if st is self.single:
+            return st.last[3][None, :, 2]
+        return st.last[3][..., 2]
 
 
 def state_energy(md: ModelData, st: State) -> np.ndarray:

@@ -101,20 +101,100 @@ EXT_OF_DOF = eg.EXT_OF_DOF
 _EYE3 = np.eye(3)
 
 
-class Single:
-    """Buffers and constants for evaluating one model's right-hand side on single states."""
+class _Fused:
+    """What the single-state and few-state paths (:mod:`._small`) share: the model's
+    constants and the contact forces (Eq. 8) into the wrench buffer ``w`` (..., P, 6)."""
 
-    def __init__(self, md: eg.ModelData) -> None:
+    #: shape of the folded contact parameters: (1,) for one state, (-1, 1) for a batch
+    PARAM_SHAPE: tuple = (-1,)
+
+    def _model(self, md: eg.ModelData) -> None:
         self.md = md
-        self.pts_rows = R_ROWS[md.pts_seg]
         self.pts_loc = md.pts_col[:, 0]                               # (npts, 3, 1)
         self.no = NSEG - 1
         self.cseg = md.cseg
-        self.P = P = md.n_contacts
+        self.P = md.n_contacts
         self.Id = md.inertia_d[:, 0]                                  # (13, 1, 3)
         self.Ib = md.inertia[:, 0] if not md.inertia_diag else None
         self.mass_c = md.mass[:, None]
         self.minus_g = -md.gravity
+        self.cgroup = md.contact_group
+        self.agg = md.contact_agg
+        self.last = None
+        self._contact = None                  # (ContactParams, folded constants)
+
+    def _wrench_views(self) -> None:
+        w = self.w
+        self.w_m = w[..., :3, None]
+        self.w_fz = w[..., 5]
+        self.w_fxy = w[..., 3:5]
+        self.w_F = w[..., 3:]
+        if self.cgroup is not None:
+            self.w_g = w.reshape(w.shape[:-2] + (-1, self.cgroup[1], 6))
+
+    def _contact_constants(self, contact):
+        """Eq. 8 with sigma(x) = (1 + tanh(x / 2)) / 2 and the halves folded into constants:
+        g2 = 1 + tanh(s2 d / 2) (twice the gate), f2 = (kv d - dv vz) g2 (twice F_v),
+        Fz = f2 (1 + tanh(s1 f2 / 4)) / 4, Fxy = -dh g2 vxy / 2."""
+        if self._contact is None or self._contact[0] is not contact:
+            c, shape = contact, self.PARAM_SHAPE
+
+            def par(a, scale=1.0):
+                a = np.asarray(a, float).reshape(-1)
+                return scale * (a[:1].copy() if shape == (-1,) else a.reshape(shape))
+
+            self._contact = (c, float(c.floor_height), 0.5 * c.s2, 0.25 * c.s1,
+                             par(c.kappa_v), par(c.d_v), par(c.d_h, -0.5))
+        return self._contact
+
+    def _inverse_factor(self) -> np.ndarray:
+        """``L^-T`` of the mass matrix from the Cholesky factor of the augmented ``aug``
+        (:func:`core.physics._engine.cholesky_solve`)."""
+        try:
+            L = np.linalg.cholesky(self.aug)
+        except np.linalg.LinAlgError:
+            from ..errors import SolverError
+            raise SolverError("mass matrix is not positive definite (degenerate model)") \
+                from None
+        return L[..., NDOF:, :NDOF]
+
+    def _subtract_contact(self, fb: np.ndarray, Vx: np.ndarray, cpos: np.ndarray,
+                          contact) -> None:
+        """The contact wrenches (about the origin) of the points ``cpos`` (..., P, 3) moving
+        with the segment twists ``Vx`` (..., 14, 6), subtracted from the bias ``fb``."""
+        Vc = Vx.take(self.cseg, axis=-2)
+        Kc = (cpos @ EPS9).reshape(cpos.shape[:-1] + (3, 3))
+        vel = Vc[..., 3:] - (Kc @ Vc[..., :3, None])[..., 0]
+        _, z0, hs2, qs1, kv, dv, mhdh = self._contact_constants(contact)
+        d = np.subtract(z0, cpos[..., 2], out=self.z)                 # depth below the floor
+        g2 = np.multiply(d, hs2, out=self.t1)
+        np.tanh(g2, out=g2)
+        g2 += 1.0
+        f2 = np.multiply(d, kv, out=self.t2)
+        f2 -= dv * vel[..., 2]
+        f2 *= g2
+        fz = self.w_fz
+        np.multiply(f2, qs1, out=fz)
+        np.tanh(fz, out=fz)
+        fz += 1.0
+        fz *= f2
+        fz *= 0.25
+        g2 *= mhdh
+        np.multiply(vel[..., :2], g2[..., None], out=self.w_fxy)
+        np.matmul(Kc, self.w_F[..., None], out=self.w_m)
+        if self.cgroup is not None:
+            fb[..., self.cgroup[0], :] -= self.w_g.sum(axis=-2)
+        else:
+            fb -= self.agg @ self.w
+
+
+class Single(_Fused):
+    """Buffers and constants for evaluating one model's right-hand side on single states."""
+
+    def __init__(self, md: eg.ModelData) -> None:
+        self._model(md)
+        P = self.P
+        self.pts_rows = R_ROWS[md.pts_seg]
         # pointer-jumping buffers (row NS = identity); an even number of rounds ends in Xa
         self.Xa = np.empty((NS + 1, 3, 3))
         self.Xb = np.empty((NS + 1, 3, 3))
@@ -149,31 +229,10 @@ class Single:
         self.rhs = np.empty(NDOF)
         self.rhs0, self.rhs3 = self.rhs[0:3], self.rhs[3:]
         self.w = np.empty((P, 6))
-        self.w_m = self.w[:, :3, None]
-        self.w_fz = self.w[:, 5]
-        self.w_fxy = self.w[:, 3:5]
-        self.w_F = self.w[:, 3:]
-        self.cgroup = md.contact_group
-        if self.cgroup is not None:
-            self.w_g = self.w.reshape(-1, self.cgroup[1], 6)
-        self.agg = md.contact_agg
-        self.last = None
-        self._contact = None                  # (ContactParams, folded constants)
+        self._wrench_views()
         self.z = np.empty(P)
         self.t1 = np.empty(P)
         self.t2 = np.empty(P)
-
-    def _contact_constants(self, contact):
-        """Eq. 8 with sigma(x) = (1 + tanh(x / 2)) / 2 and the halves folded into constants:
-        g2 = 1 + tanh(s2 d / 2) (twice the gate), f2 = (kv d - dv vz) g2 (twice F_v),
-        Fz = f2 (1 + tanh(s1 f2 / 4)) / 4, Fxy = -dh g2 vxy / 2."""
-        if self._contact is None or self._contact[0] is not contact:
-            c = contact
-            self._contact = (c, float(c.floor_height), 0.5 * c.s2, 0.25 * c.s1,
-                             np.asarray(c.kappa_v, float).reshape(-1)[:1].copy(),
-                             np.asarray(c.d_v, float).reshape(-1)[:1].copy(),
-                             -0.5 * np.asarray(c.d_h, float).reshape(-1)[:1])
-        return self._contact
 
     def kinematics(self, q: np.ndarray):
         """(R (13, 3, 3), origin, com (13, 3), cpos (P, 3), ang (39,)) of q (29,); the world
@@ -228,30 +287,7 @@ class Single:
         fb = (I6 @ acc[:, :, None])[:, :, 0]
         fb += ((V @ CRF).reshape(NSEG, 6, 6) @ IV)[:, :, 0]
         if contact is not None:
-            Vc = Vx.take(self.cseg, axis=0)
-            Kc = (cpos @ EPS9).reshape(-1, 3, 3)
-            vel = Vc[:, 3:] - (Kc @ Vc[:, :3, None])[:, :, 0]
-            _, z0, hs2, qs1, kv, dv, mhdh = self._contact_constants(contact)
-            d = np.subtract(z0, cpos[:, 2], out=self.z)               # depth below the floor
-            g2 = np.multiply(d, hs2, out=self.t1)
-            np.tanh(g2, out=g2)
-            g2 += 1.0
-            f2 = np.multiply(d, kv, out=self.t2)
-            f2 -= dv * vel[:, 2]
-            f2 *= g2
-            fz = self.w_fz
-            np.multiply(f2, qs1, out=fz)
-            np.tanh(fz, out=fz)
-            fz += 1.0
-            fz *= f2
-            fz *= 0.25
-            g2 *= mhdh
-            np.multiply(vel[:, :2], g2[:, None], out=self.w_fxy)
-            np.matmul(Kc, self.w_F[:, :, None], out=self.w_m)
-            if self.cgroup is not None:
-                fb[self.cgroup[0]] -= self.w_g.sum(axis=1)
-            else:
-                fb -= self.agg @ self.w
+            self._subtract_contact(fb, Vx, cpos, contact)
         ft = DESC @ fb
         # springs (Eq. 7) minus the bias, in slots
         rs = np.einsum("sjk,sk->sj", S, ft).reshape(NS)
@@ -270,12 +306,6 @@ class Single:
         np.negative(ft[0, 3:], out=self.rhs0)
         rs.take(REAL, out=self.rhs3)
         np.negative(self.rhs3, out=self.rhs3)
-        try:
-            L = np.linalg.cholesky(self.aug)
-        except np.linalg.LinAlgError:
-            from ..errors import SolverError
-            raise SolverError("mass matrix is not positive definite (degenerate model)") \
-                from None
-        Xi = L[NDOF:, :NDOF]                                          # L^-T
+        Xi = self._inverse_factor()                                   # L^-T
         self.last = (V, IV, com, cpos)
         return (Xi @ (rhs @ Xi)).take(EXT_OF_DOF)

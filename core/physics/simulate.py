@@ -71,7 +71,7 @@ def _state_rhs(model: BodyModel, springs: SpringParams, contact: Optional[Contac
     (Eq. 8), no root forces.
 
     The returned callable (a :class:`core.physics._engine.RHS`) evaluates one state with the
-    single-state path of :mod:`._single`, a few with :mod:`._engine`, batches with
+    single-state path of :mod:`._single`, a few with :mod:`._small`, batches with
     :mod:`._batch`; it keeps its last evaluation for the divergence checks.  ``ws`` is
     accepted for backward compatibility and unused.
     """

@@ -1,11 +1,12 @@
-"""The three evaluation paths of the equations of motion agree with each other and with TMT.
+"""The four evaluation paths of the equations of motion agree with each other and with TMT.
 
 ``core.physics`` evaluates one state with ``_single`` (fewest numpy calls), a few states with
-``_engine`` (batch-first arrays; CRBA or ABA) and batches with ``_batch`` (batch-last arrays,
-ABA).  Every path is checked against the paper's TMT formulation (Eq. 9, ``core.physics.tmt``)
-with contact forces computed independently from the contact-point Jacobians, on models whose
-segment inertias are not diagonal and whose contact points are not grouped by foot (the
-less-used branches of the engines), and on batch sizes on both sides of the thresholds.
+``_small`` (the same arrangement with a batch axis) or ``_engine`` (batch-first arrays; CRBA or
+ABA) and batches with ``_batch`` (batch-last arrays, ABA).  Every path is checked against the
+paper's TMT formulation (Eq. 9, ``core.physics.tmt``) with contact forces computed
+independently from the contact-point Jacobians, on models whose segment inertias are not
+diagonal and whose contact points are not grouped by foot (the less-used branches of the
+engines), and on batch sizes on both sides of the thresholds.
 """
 import dataclasses
 
@@ -15,7 +16,7 @@ import pytest
 from core.physics import (BodyModel, ContactParams, SpringParams, Workspace, contact_positions,
                           dopri5, forward_dynamics, forward_kinematics, joint_positions,
                           point_jacobian, simulate, tmt_forward_dynamics)
-from core.physics import _batch, _engine, _single
+from core.physics import _batch, _engine, _single, _small
 from core.physics.simulate import _state_rhs, energy
 from tests.core.test_physics_model import LENGTHS
 
@@ -96,9 +97,13 @@ def test_every_path_equals_tmt(models, name, B):
     one = _single.Single(md)
     for b in range(min(B, 3)):
         np.testing.assert_allclose(one(y[b], sp, CONTACT), ref[b], **tol)
+    # the few-state path at any B, twice (its buffers are reused)
+    few = _small.Small(md, B)
+    np.testing.assert_allclose(few(y, sp, CONTACT), ref, **tol)
+    np.testing.assert_allclose(few(y[::-1].copy(), sp, CONTACT), ref[::-1], **tol)
 
 
-@pytest.mark.parametrize("B", [3, 30])
+@pytest.mark.parametrize("B", [1, 3, 30])
 def test_batched_spring_parameters_and_root_forces(models, B):
     model = models["rotated"]
     q, qd = _states(model, B, seed=11)
@@ -150,6 +155,17 @@ def test_angles_near_pi_in_both_layouts(models):
     R = big.R
     np.testing.assert_allclose(R @ np.swapaxes(R, -1, -2), np.broadcast_to(np.eye(3), R.shape),
                                atol=1e-13)           # orthonormal to rounding
+
+    # the few-state path takes the half-angle tangent too (more than TAN_MIN angles): its
+    # accelerations equal the single-state path's (cos, sin) member by member
+    md = _engine.model_data(model)
+    sp = _engine.Springs(SPRINGS)
+    y = np.concatenate([q, np.random.default_rng(8).normal(0, 1.0, (B, 29))], axis=1)
+    assert y.shape[0] * 39 > _engine.TAN_MIN
+    got = _small.Small(md, B)(y, sp, None)
+    one = _single.Single(md)
+    ref = np.stack([one(y[b], sp, None) for b in range(B)])
+    np.testing.assert_allclose(got, ref, rtol=0, atol=1e-9 * np.abs(ref).max())
 
 
 def test_workspace_is_the_same_in_both_layouts(models):

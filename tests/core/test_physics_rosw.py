@@ -5,7 +5,7 @@ import pytest
 
 from core.errors import InvalidValueError
 from core.physics import BodyModel, ContactParams, SpringParams, simulate
-from core.physics._engine import BATCH_MIN
+from core.physics._engine import BATCH_MIN, SMALL_BELOW
 from core.physics.dynamics import Workspace
 from core.physics.fit_sim import simulate_batch
 from core.physics.integrate import IntegrationStats, dopri5
@@ -168,11 +168,11 @@ def test_unknown_integrator_is_an_error(model):
                        [SpringParams.zero()], None, integrator="rk4")
 
 
-@pytest.mark.parametrize("B", [1, 4, BATCH_MIN + 1])
+@pytest.mark.parametrize("B", [1, 4, BATCH_MIN + 1, max(SMALL_BELOW, BATCH_MIN)])
 def test_linearisation_reuses_the_rhs_evaluation_at_the_same_state(model, B):
     # the damping linearisation from the right-hand side's kinematics and mass matrix equals
-    # the one computed afresh (single-state and composite-rigid-body paths); at the ABA batch
-    # sizes, and at any other state, there is nothing to reuse
+    # the one computed afresh (single-state, few-state and composite-rigid-body paths); at the
+    # ABA batch sizes, and at any other state, there is nothing to reuse
     from core.physics.simulate import _state_rhs
     rng = np.random.default_rng(B)
     q = model.neutral_q() + rng.normal(0, 0.3, (B, 29))
@@ -183,7 +183,7 @@ def test_linearisation_reuses_the_rhs_evaluation_at_the_same_state(model, B):
     contact = ContactParams(kappa_v=5e4, d_v=500.0, d_h=2000.0)
     rhs = _state_rhs(model, springs, contact)
     rhs(0.0, y)
-    assert (rhs.linearisation(y) is not None) == (B < BATCH_MIN)
+    assert (rhs.linearisation(y) is not None) == (B < max(SMALL_BELOW, BATCH_MIN))
     assert rhs.linearisation(y.copy()) is None
     fresh = BodyDamping(model, springs, contact)(y)
     reused = BodyDamping(model, springs, contact, source=rhs)(y)
@@ -237,15 +237,15 @@ def test_a_member_that_holds_the_shared_step_down_is_parked_and_finished_alone(m
 
 def test_rosw_batches_below_crba_below_take_the_mass_matrix_path(model, monkeypatch):
     """The integration sets the right-hand side's ``crba_below`` (CRBA_BELOW): a batch of 20
-    (above the articulated-body threshold) then evaluates through the composite-rigid-body
+    (above the few-state and articulated-body thresholds) then evaluates through the composite-rigid-body
     path, whose mass matrix the linearisation reuses; the states equal those of the
     articulated-body path (CRBA_BELOW = 0) to rounding amplified by the step control."""
     from core.physics import rosw
     from core.physics.simulate import _state_rhs, integrate_phase
-    assert BATCH_MIN < 20 < rosw.CRBA_BELOW
+    B = max(SMALL_BELOW, BATCH_MIN + 1)             # above the few-state and ABA thresholds
+    assert B < rosw.CRBA_BELOW
     q0, qd0, sets, ct = _walk(model)
     rng = np.random.default_rng(5)
-    B = 20
     Q = q0 + rng.normal(0, 0.01, (B, 29))
     Q[:, 2] = q0[2]
     y0 = np.concatenate([Q, np.repeat(qd0[None], B, 0)], axis=1)
