@@ -151,6 +151,16 @@ ROSW_TOLERANCES = (1e-3, 1e-5)
 #: 0.188 -> 0.184 m with the whole-clip second integration; with :data:`SECOND_INTEGRATION`
 #: per phase 0.272 / 0.212 / 0.185 m (docs/evaluation.md, seventh session).
 SEARCH_TOLERANCES = (1e-2, 1e-4)
+#: Tolerances (rtol, atol) of the Gauss-Newton refinement's finite-difference batch (the base
+#: point, one difference per rest angle and the offset trials, :func:`_refine_round`) after a
+#: coarse search; None (the default): :data:`SEARCH_TOLERANCES`.  The differences share one
+#: step sequence, so much of the integration error is common to the base point; the trials the
+#: batch holds are compared at that tolerance, and the one kept is integrated again at the
+#: output tolerance like every other (beyond the paper).  (3e-2, 3e-4): walking dev set 0.212
+#: -> 0.207 m with 12 % less simulation time, but the held-out test cycles 0.272 -> 0.282 m
+#: and the lifts 0.185 -> 0.188 m, so it is an option, not the default (docs/evaluation.md,
+#: eighth session; at (1e-1, 1e-3) the dev set went to 0.221 m).
+JACOBIAN_TOLERANCES: Optional[Tuple[float, float]] = None
 #: How the per-phase result reaches the output tolerance after a coarse search: ``"per
 #: phase"`` (each phase kept is integrated again at the output tolerance from the run's state
 #: before the next phase's candidates start from it, so the choice is made on the motion the
@@ -245,7 +255,8 @@ def _greedy_phase_passes(body: BodyModel, thetas: List[Theta], edges: np.ndarray
                          passes: Tuple = (0,), integrator: str = "dp5",
                          should_cancel: Cancel = None,
                          backtracked: Optional[dict] = None,
-                         fine_tol: Optional[Tuple[float, float]] = None
+                         fine_tol: Optional[Tuple[float, float]] = None,
+                         jac_tol: Optional[Tuple[float, float]] = None
                          ) -> Generator[int, None, list]:
     """Phase by phase, the spring set (of ``thetas``) that keeps the motion closest to the
     clip's NRSfM ``rough_c`` (F, 21, 3), centred per frame -- for several passes at once.
@@ -424,7 +435,7 @@ def _greedy_phase_passes(body: BodyModel, thetas: List[Theta], edges: np.ndarray
                     try:
                         best = _refine_round(best, start, contact, frames, q_tgt, ref,
                                              before_p, score, simulate, positions,
-                                             mode=run_.mode)
+                                             mode=run_.mode, jac_tol=jac_tol)
                     except SolverError:
                         break
                     if best[0] >= before:
@@ -500,7 +511,8 @@ def _backtrack(run_, alt: tuple) -> None:
 def _refine_round(best: tuple, start: np.ndarray, contact, frames: np.ndarray,
                   q_tgt: np.ndarray, ref: np.ndarray, before_p: np.ndarray,
                   score: Callable, simulate: Callable, positions: Callable, *,
-                  mode: str = REFINE_MODE) -> tuple:
+                  mode: str = REFINE_MODE,
+                  jac_tol: Optional[Tuple[float, float]] = None) -> tuple:
     """One refinement round of a phase's rest angles (:func:`_greedy_phase_passes`).
 
     ``best`` = (score, springs, q, qd, joint positions) of the phase simulated from ``start``;
@@ -516,17 +528,22 @@ def _refine_round(best: tuple, start: np.ndarray, contact, frames: np.ndarray,
       the same batch as the offset steps and the base point (one shared step sequence, so the
       differences are not integration noise); then damped Gauss-Newton (Levenberg-Marquardt)
       steps for :data:`REFINE_DAMPING`, one more batch.  Stiffness, damping and contact stay
-      the candidate's.
+      the candidate's.  ``jac_tol`` (rtol, atol): the tolerances of the difference batch
+      (:data:`JACOBIAN_TOLERANCES`; None: ``simulate``'s own).
     """
     sp0 = best[1]
     nq = sp0.q_rest.shape[-1]
     delta = np.mean(q_tgt[frames, 6:] - best[2][:, 6:], axis=0)
     trials = [sp0.q_rest[None] + REFINE_STEPS[:, None] * delta[None]]
     gn = mode == "gauss-newton"
+    sim_trials = simulate
     if gn:
         trials = [sp0.q_rest[None], sp0.q_rest[None] + REFINE_FD_STEP * np.eye(nq)] + trials
+        if jac_tol is not None:
+            def sim_trials(y0, sp, ct, fr):
+                return simulate(y0, sp, ct, fr, tols=jac_tol)
     best, base = _refine_trials(best, np.concatenate(trials), start, contact, frames, score,
-                                simulate, positions, keep=(nq + 1) if gn else 0)
+                                sim_trials, positions, keep=(nq + 1) if gn else 0)
     if base is None:
         return best
     # residuals of the phase's joints after the base point's alignment (done = frames so far)
@@ -1079,7 +1096,10 @@ def run_steps(tracks: Tracks2D, model: ModelLike, *, body_height: Optional[float
                                        passes=passes, should_cancel=should_cancel,
                                        backtracked=back,
                                        fine_tol=((tol["rtol"], tol["atol"]) if per_phase_fine
-                                                 else None))
+                                                 else None),
+                                       jac_tol=(tuple(map(float, JACOBIAN_TOLERANCES))
+                                                if coarse and JACOBIAN_TOLERANCES is not None
+                                                else None))
             name = ("closest springs per phase" + (", with and without refined rest angles"
                                                    if len(passes) > 1 else ""))
             while True:

@@ -1016,6 +1016,40 @@ def test_the_kept_motion_is_integrated_again_at_the_output_tolerance(synthetic, 
     assert not seen and "search_to_output_joint_change_m" not in info3
 
 
+def test_gauss_newton_differences_are_integrated_at_the_jacobian_tolerance(synthetic,
+                                                                           monkeypatch):
+    """JACOBIAN_TOLERANCES (an option, None by default): after a coarse search the
+    Gauss-Newton refinement's difference batch (base point, one difference per rest angle, the
+    offset trials) is integrated at those tolerances, every other batch at SEARCH_TOLERANCES or
+    the output's; None: none."""
+    from core import pipeline
+    from core.physics import fit_sim
+    jm, motions, _ = synthetic
+    tracks, _, _ = _tracks(motions[1], seed=1)
+    orig = fit_sim.simulate_batch
+    seen = []
+
+    def spy(model, y0, t_eval, springs, contact, **kw):
+        seen.append((len(y0), kw["rtol"], kw["atol"]))
+        return orig(model, y0, t_eval, springs, contact, **kw)
+
+    monkeypatch.setattr(fit_sim, "simulate_batch", spy)
+    monkeypatch.setattr(pipeline, "JACOBIAN_TOLERANCES", (3e-2, 3e-4))   # the option
+    n_fd = 1 + 23 + len(pipeline.REFINE_STEPS)            # base + 23 rest angles + offsets
+    jt = tuple(pipeline.JACOBIAN_TOLERANCES)
+    others = {tuple(pipeline.SEARCH_TOLERANCES), tuple(pipeline.ROSW_TOLERANCES)}
+    assert jt not in others
+    run(tracks, jm, camera_model="weak_perspective", refine=1, refine_modes=("gauss-newton",))
+    at_jt = [b for b, rt, at in seen if (rt, at) == jt]
+    assert at_jt and set(at_jt) == {n_fd}
+    assert all((rt, at) in others for b, rt, at in seen if (rt, at) != jt)
+    seen.clear()
+    monkeypatch.setattr(pipeline, "JACOBIAN_TOLERANCES", None)
+    run(tracks, jm, camera_model="weak_perspective", refine=1, refine_modes=("gauss-newton",))
+    assert seen and all((rt, at) in others for b, rt, at in seen)
+    assert any(b == n_fd for b, _, _ in seen)             # the batch is there, at the search's
+
+
 def test_per_phase_second_integration_keeps_the_output_on_the_searched_path(synthetic,
                                                                            monkeypatch):
     """SECOND_INTEGRATION = "per phase": every phase the per-phase choice keeps is integrated
