@@ -127,6 +127,15 @@ WHOLE_THETA_TOO = True
 #: contact points only).  A chosen simulation that does it anyway (other Theta choices) gets a
 #: warning.
 JOINT_FLOOR_DEPTH = 0.1
+#: After a coarse search (:data:`SEARCH_TOLERANCES`) the whole-Theta candidates are
+#: integrated at the output tolerance :data:`ROSW_TOLERANCES` in the search itself, so a whole
+#: Theta that wins is the output exactly as it was compared (before, the winner was integrated
+#: again and could move by decimetres at the far end of the clip, as the per-phase result did
+#: before :data:`SECOND_INTEGRATION`).  Walking dev set 0.212 -> 0.208 m, test cycles and lifts
+#: unchanged (0.272 / 0.185 m), 20 % noise 0.439 -> 0.440 m; the 100-frame walk about 8 %
+#: slower (beyond the paper; docs/evaluation.md, eighth session).  False: the search's
+#: tolerance and a second integration of the winner.
+WHOLE_THETA_FINE = True
 #: Stages timed in ``timings`` (seconds).
 STAGES = ("nrsfm", "knn", "body", "simulation", "camera", "analysis")
 #: Smallest integrator step of the inference simulations, s (the batched simulations' floor,
@@ -1184,7 +1193,8 @@ def run_steps(tracks: Tracks2D, model: ModelLike, *, body_height: Optional[float
         except MonoKineticsError as exc:
             failures.append(SolverError(f"{what}: invalid Theta ({exc})", frame=0))
             continue
-        gen = simulate_clip(body, theta, edges, tracks.fps, **tol_search,
+        gen = simulate_clip(body, theta, edges, tracks.fps,
+                            **(tol if WHOLE_THETA_FINE else tol_search),
                             should_cancel=should_cancel)
         try:
             while True:
@@ -1206,7 +1216,8 @@ def run_steps(tracks: Tracks2D, model: ModelLike, *, body_height: Optional[float
         raw = sim
         if F_sim != F:
             sim = warp_simulation(sim, F, tracks.fps)
-        raw_of[id(sim)] = (raw, F_sim)
+        if not WHOLE_THETA_FINE:
+            raw_of[id(sim)] = (raw, F_sim)
         used = (what, fractions_to_edges(fr, F), mode)
         if theta_choice == "first":
             break

@@ -1050,6 +1050,53 @@ def test_gauss_newton_differences_are_integrated_at_the_jacobian_tolerance(synth
     assert any(b == n_fd for b, _, _ in seen)             # the batch is there, at the search's
 
 
+def test_whole_theta_candidates_are_searched_at_the_output_tolerance(synthetic, monkeypatch):
+    """WHOLE_THETA_FINE: the whole-Theta candidates are integrated at ROSW_TOLERANCES in the
+    search itself, so a whole Theta that wins is the output as it was compared (no second
+    integration); the per-phase choice still searches at SEARCH_TOLERANCES.  False: the
+    candidates at SEARCH_TOLERANCES and the winner integrated again."""
+    import dataclasses
+
+    from core import pipeline
+    jm, motions, _ = synthetic
+    tracks, _, _ = _tracks(motions[1], seed=1)
+    orig_clip, orig_greedy, orig_re = (pipeline.simulate_clip, pipeline._greedy_phase_passes,
+                                       pipeline._resimulate)
+    clips, again = [], []
+
+    def clip(*a, **k):
+        out = yield from orig_clip(*a, **k)
+        clips.append((k["rtol"], k["atol"], out))
+        return out
+
+    def spoilt(*a, **k):                    # the per-phase result loses to a whole Theta
+        out = yield from orig_greedy(*a, **k)
+        return [(dataclasses.replace(o[0], q=o[0].q + np.r_[np.zeros(6), np.full(23, 0.4)]),)
+                + tuple(o[1:]) for o in out]
+
+    def re(*a, **k):
+        again.append(a)
+        return orig_re(*a, **k)
+
+    monkeypatch.setattr(pipeline, "simulate_clip", clip)
+    monkeypatch.setattr(pipeline, "_greedy_phase_passes", spoilt)
+    monkeypatch.setattr(pipeline, "_resimulate", re)
+    monkeypatch.setattr(pipeline, "WHOLE_THETA_FINE", True)
+    info: dict = {}
+    res = run(tracks, jm, camera_model="weak_perspective", info=info, refine=0)
+    assert info["pass_used"] == "whole Theta" and clips and not again
+    assert {(rt, at) for rt, at, _ in clips} == {tuple(pipeline.ROSW_TOLERANCES)}
+    won = [s for _, _, s in clips if np.allclose(s.q, res.q, atol=0)]
+    assert won                                           # the output is a searched run itself
+    clips.clear()
+    monkeypatch.setattr(pipeline, "WHOLE_THETA_FINE", False)
+    info2: dict = {}
+    res2 = run(tracks, jm, camera_model="weak_perspective", info=info2, refine=0)
+    assert info2["pass_used"] == "whole Theta" and len(again) == 1
+    assert {(rt, at) for rt, at, _ in clips} == {tuple(pipeline.SEARCH_TOLERANCES)}
+    assert not any(np.allclose(s.q, res2.q, atol=1e-9) for _, _, s in clips)
+
+
 def test_per_phase_second_integration_keeps_the_output_on_the_searched_path(synthetic,
                                                                            monkeypatch):
     """SECOND_INTEGRATION = "per phase": every phase the per-phase choice keeps is integrated
