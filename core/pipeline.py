@@ -55,8 +55,10 @@ How Theta meets a new subject (documented choices the paper leaves open)
 * **Integrator** (``integrator``): a Rosenbrock-W method with the contact and joint damping
   implicit (:mod:`core.physics.rosw`; beyond the paper; the default), which takes longer steps
   on the stiff contact, or Dormand-Prince 5(4) as in the paper and the training.  With
-  Rosenbrock-W the candidate search runs at the coarse :data:`SEARCH_TOLERANCES` and only the
-  motion kept is integrated again at :data:`ROSW_TOLERANCES` for the output.
+  Rosenbrock-W the per-phase candidates are compared at the coarse :data:`SEARCH_TOLERANCES`
+  and each phase kept is integrated again at :data:`ROSW_TOLERANCES` for the output
+  (:data:`SECOND_INTEGRATION`); the whole-Theta candidates run at :data:`ROSW_TOLERANCES`
+  (:data:`WHOLE_THETA_FINE`).
 * **Divergence**: when the simulation of the regressed Theta diverges, each neighbour's own
   Theta is tried in order of distance (a warning says so); when all diverge a
   :class:`~core.errors.SolverError` names the frame where the first attempt failed.
@@ -1246,7 +1248,8 @@ def run_steps(tracks: Tracks2D, model: ModelLike, *, body_height: Optional[float
         warn.append(f"the simulation of the k-NN regressed Theta diverged at frame "
                     f"{failures[0].frame}; used the {used[0]} instead")
     if coarse and id(sim) in raw_of:
-        # the motion kept, integrated again at the output tolerances (SEARCH_TOLERANCES)
+        # the motion kept, integrated again at the output tolerances (after a search at
+        # SEARCH_TOLERANCES; only with SECOND_INTEGRATION = "whole" or WHOLE_THETA_FINE off)
         raw, F_raw = raw_of[id(sim)]
         yield step(0.85), "simulation: the motion kept, at the output tolerance"
         try:

@@ -865,11 +865,13 @@ class Springs:
             return slots(full.reshape(-1, NDOF)) * (SLOT_SIGN[..., None] != 0)
 
         self.k_s, self.r_s, self.d_s = to_slots(k), to_slots(r), to_slots(d)
-        # flat (39,) slot arrays of unbatched parameters (single-state path)
+        # (B or 1, 39) slot rows (the few-state path); flat (39,) ones of unbatched parameters
+        # (the single-state path)
+        self.k_rows, self.r_rows, self.d_rows = (np.ascontiguousarray(a.reshape(NSEG * 3, -1).T)
+                                                 for a in (self.k_s, self.r_s, self.d_s))
         self.batched = self.k_s.shape[2] > 1 or self.r_s.shape[2] > 1 or self.d_s.shape[2] > 1
         if not self.batched:
-            self.k1, self.r1, self.d1 = (a[:, :, 0].reshape(-1) for a in
-                                         (self.k_s, self.r_s, self.d_s))
+            self.k1, self.r1, self.d1 = self.k_rows[0], self.r_rows[0], self.d_rows[0]
 
     def torques(self, st: State) -> np.ndarray:
         """Joint torques (13, 3, B) of a state."""
@@ -979,12 +981,9 @@ class RHS:
         if isinstance(st, State):
             S[:, 3:] = np.swapaxes(st.S.reshape(NSEG * 3, B, 6)[REAL], 0, 1)
             cpos = np.swapaxes(st.cpos, 0, 1).copy()
-        elif st is self.single:                 # the single-state path
-            S[0, 3:] = st.S39[REAL]
-            cpos = st.last[3][None].copy()
-        else:                                   # the few-state path
-            S[:, 3:] = st.S39[:, REAL]
-            cpos = st.last[3].copy()
+        else:                                   # the single- and few-state paths
+            S[:, 3:] = st.batched(st.S39)[:, REAL]
+            cpos = st.batched(st.last[3]).copy()
         S[:, 0:3, 3:] = np.eye(3)               # root translation
         return M, S[:, EXT_OF_DOF], cpos
 
@@ -997,14 +996,8 @@ class RHS:
             e = self._b.state_energy(self.bd, st)
         elif isinstance(st, State):
             e = state_energy(self.md, st)
-        elif st is self.single:                 # the single-state path: (V, IV, com, cpos)
-            V, IV, com, _ = st.last
-            e = np.array([0.5 * float(np.vdot(V, IV))
-                          - float(self.md.mass @ (com @ self.md.gravity))])
-        else:                                   # the few-state path: the same, batched
-            V, IV, com, _ = st.last
-            e = 0.5 * np.einsum("bsk,bsk->b", V, IV[..., 0]) - (com @ self.md.gravity) @ \
-                self.md.mass
+        else:                                   # the single- and few-state paths
+            e = st.energy()
         return e + self.springs.energy(y[:, :NDOF])
 
     def contact_heights(self, y: np.ndarray) -> np.ndarray:
@@ -1015,9 +1008,7 @@ class RHS:
             return st.cpos[2].T
         if isinstance(st, State):
             return st.cpos[..., 2].T
-        if st is self.single:
-            return st.last[3][None, :, 2]
-        return st.last[3][..., 2]
+        return st.batched(st.last[3])[..., 2]
 
 
 def state_energy(md: ModelData, st: State) -> np.ndarray:

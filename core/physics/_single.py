@@ -107,6 +107,18 @@ class _Fused:
 
     #: shape of the folded contact parameters: (1,) for one state, (-1, 1) for a batch
     PARAM_SHAPE: tuple = (-1,)
+    #: do the buffers have a leading batch axis?
+    BATCHED = False
+
+    def batched(self, a: np.ndarray) -> np.ndarray:
+        """``a`` (a buffer or a part of ``last``) with a leading batch axis."""
+        return a if self.BATCHED else a[None]
+
+    def energy(self) -> np.ndarray:
+        """Kinetic + gravitational energy (B,) of the last evaluation's states."""
+        V, IV, com, _ = self.last
+        return np.array([0.5 * float(np.vdot(V, IV))
+                         - float(self.md.mass @ (com @ self.md.gravity))])
 
     def _model(self, md: eg.ModelData) -> None:
         self.md = md

@@ -54,6 +54,12 @@ class Small(_Fused):
     """
 
     PARAM_SHAPE = (-1, 1)
+    BATCHED = True
+
+    def energy(self) -> np.ndarray:
+        V, IV, com, _ = self.last
+        return 0.5 * np.einsum("bsk,bsk->b", V, IV[..., 0]) - (com @ self.md.gravity) @ \
+            self.md.mass
 
     def __init__(self, md: eg.ModelData, B: int) -> None:
         self._model(md)
@@ -98,18 +104,9 @@ class Small(_Fused):
         self.rhs0, self.rhs3 = self.rhs[:, 0, 0:3], self.rhs[:, 0, 3:]
         self.w = np.empty((B, P, 6))
         self._wrench_views()
-        self._springs = None                  # (Springs, (B|1, 39) k, r, d)
         self.z = np.empty((B, P))
         self.t1 = np.empty((B, P))
         self.t2 = np.empty((B, P))
-
-    def _spring_slots(self, springs: "eg.Springs"):
-        """The springs' stiffness, rest angle and damping as (B or 1, 39) slot rows."""
-        if self._springs is None or self._springs[0] is not springs:
-            rows = tuple(np.ascontiguousarray(a.reshape(NS, -1).T)
-                         for a in (springs.k_s, springs.r_s, springs.d_s))
-            self._springs = (springs,) + rows
-        return self._springs[1:]
 
     def kinematics(self, q: np.ndarray):
         """(R (B, 13, 3, 3), origin, com (B, 13, 3), cpos (B, P, 3), ang (B, 39)) of q
@@ -188,9 +185,8 @@ class Small(_Fused):
         # springs (Eq. 7) minus the bias, in slots
         rs = (S @ ft[..., None]).reshape(B, NS)
         if not springs.zero:
-            k1, r1, d1 = self._spring_slots(springs)
-            rs += d1 * qds
-            rs += k1 * (ang - r1)
+            rs += springs.d_rows * qds
+            rs += springs.k_rows * (ang - springs.r_rows)
         # mass matrix (composite rigid bodies) in the internal DOF order
         Ic = (DESC @ I6.reshape(B, NSEG, 36)).reshape(B, NSEG, 6, 6)
         self.S39.take(REAL, axis=1, out=self.Sx3)

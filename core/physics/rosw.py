@@ -73,10 +73,11 @@ SAFETY, MAX_GROWTH = 0.9, 5.0
 #: Batches below this size take a composite-rigid-body path of the right-hand side (which
 #: yields the mass matrix the linearisation reuses; since the eighth session the few-state one,
 #: :mod:`core.physics._small`) instead of the articulated-body one from
-#: :data:`core.physics._engine.ABA_MIN_BATCH` on.  Time per step (batch-first CRBA then) (4 right-hand sides, one
-#: linearisation, 4 stage solves) of a batch captured from the pipeline, composite-rigid-body
-#: over articulated-body path, best of 10 x 40 steps: 0.78 at 12 states, 0.82 at 20, 0.84 at
-#: 27, 1.11 at 36, 1.15 at 48.
+#: :data:`core.physics._engine.ABA_MIN_BATCH` on.  Time per step (4 right-hand sides, one
+#: linearisation, 4 stage solves) of a batch captured from the pipeline, the batch-first
+#: composite-rigid-body path (measured before the few-state one) over the articulated-body
+#: path, best of 10 x 40 steps: 0.78 at 12 states, 0.82 at 20, 0.84 at 27, 1.11 at 36, 1.15
+#: at 48.
 CRBA_BELOW = 30
 
 
