@@ -51,7 +51,9 @@ How Theta meets a new subject (documented choices the paper leaves open)
   residual against the tracks (per-frame weak-perspective cameras), and the closest is kept.
   The whole-Theta candidates (each simulated over the whole clip) then compete with that
   result by the same NRSfM closeness (:data:`WHOLE_THETA_TOO`): the per-phase choice is
-  greedy.
+  greedy.  Its greed is tempered by a lookahead (:data:`LOOKAHEAD`): a phase's candidates
+  and refinement trials are judged on the next phase too, simulated on with the candidate's
+  own springs of that phase, so a choice that leaves the body tipping over loses.
 * **Integrator** (``integrator``): a Rosenbrock-W method with the contact and joint damping
   implicit (:mod:`core.physics.rosw`; beyond the paper; the default), which takes longer steps
   on the stiff contact, or Dormand-Prince 5(4) as in the paper and the training.  With
@@ -138,6 +140,12 @@ JOINT_FLOOR_DEPTH = 0.1
 #: slower (beyond the paper; docs/evaluation.md, eighth session).  False: the search's
 #: tolerance and a second integration of the winner.
 WHOLE_THETA_FINE = True
+#: Per-phase choice with a lookahead (beyond the paper): each phase's candidates (and its
+#: refinement trials) are simulated on into the next phase for this fraction of its frames,
+#: with the candidate's own springs of that phase, and judged on those frames too; the state
+#: kept is the one at the phase's end.  A choice that leaves the body falling (its trunk
+#: tipping over within the next phase) then loses to one that keeps it upright.  0: off.
+LOOKAHEAD = 1.0
 #: Stages timed in ``timings`` (seconds).
 STAGES = ("nrsfm", "knn", "body", "simulation", "camera", "analysis")
 #: Smallest integrator step of the inference simulations, s (the batched simulations' floor,
@@ -280,6 +288,11 @@ def _greedy_phase_passes(body: BodyModel, thetas: List[Theta], edges: np.ndarray
     frames so far after one rigid alignment (:func:`core.metrics.sequence_errors`), the
     simulation's frames mapped linearly onto the clip's ``clip_frames`` frames.
 
+    With :data:`LOOKAHEAD` > 0 every phase but the last is simulated on into the next phase
+    for that fraction of its frames (each candidate, and each refinement trial, with the
+    springs of the next phase of the candidate it came from) and judged on those frames too;
+    the state kept is the one at the phase's end.
+
     A pass ``passes[k] = (r, mode)`` (or ``r``, with :data:`REFINE_MODE`) with ``r`` > 0 refines:
     after the choice, up to ``r`` rounds of :func:`_refine_round` move the kept spring set's rest
     angles towards the rough reconstruction (its joint angles by inverse kinematics on
@@ -341,11 +354,13 @@ def _greedy_phase_passes(body: BodyModel, thetas: List[Theta], edges: np.ndarray
     contact = None
     cts = [th.contact(0.0) for th in thetas]
 
-    def simulate(y0, sp, ct, frames, tols=(rtol, atol)):
-        return simulate_batch(body, y0, t_all[frames], [sp], ct, rtol=tols[0], atol=tols[1],
-                              max_step=max_step, min_step=min_step,
-                              should_cancel=should_cancel, integrator=integrator,
-                              park_stragglers=True)
+    def simulate(y0, sp, ct, frames, tols=(rtol, atol), nxt=None, t_switch=None):
+        # ``nxt``: the springs from ``t_switch`` on (the lookahead into the next phase)
+        sets_, times = ([sp], ()) if nxt is None else ([sp, nxt], (t_switch,))
+        return simulate_batch(body, y0, t_all[frames], sets_, ct, phase_times=times,
+                              rtol=tols[0], atol=tols[1], max_step=max_step,
+                              min_step=min_step, should_cancel=should_cancel,
+                              integrator=integrator, park_stragglers=True)
 
     def positions(bs, sp, ct, frames):
         return SimulationResult(t=t_all[frames], q=bs.q, qd=bs.qd, model=body, springs=[sp],
@@ -357,7 +372,9 @@ def _greedy_phase_passes(body: BodyModel, thetas: List[Theta], edges: np.ndarray
             raise CancelledError("cancelled")
         a, b = int(edges[p]), int(edges[p + 1])
         last = p == P - 1
-        frames = np.arange(a, b if last else b + 1)
+        # the lookahead's frames after the phase's end (frame b, the next phase's first)
+        look = 0 if last else min(int(round(LOOKAHEAD * (int(edges[p + 2]) - b))), F - 1 - b)
+        frames = np.arange(a, b if last else b + 1 + look)
         live = [k for k, r in enumerate(runs) if r.failed is None]
         if p == 0:
             groups = [live]               # one batch: the candidates do not depend on the pass
@@ -377,11 +394,16 @@ def _greedy_phase_passes(body: BodyModel, thetas: List[Theta], edges: np.ndarray
                     groups.append([k])
             y0 = np.concatenate([np.repeat(runs[g_[0]].y[None], C, axis=0) for g_ in groups])
             ct = contact
-        sp = SpringParams(kappa=np.stack([s_[p].kappa for s_ in sets] * len(groups)),
-                          q_rest=np.stack([s_[p].q_rest for s_ in sets] * len(groups)),
-                          damping=np.stack([s_[p].damping for s_ in sets] * len(groups)))
+        def stacked(ph, reps=len(groups)):
+            return SpringParams(kappa=np.stack([s_[ph].kappa for s_ in sets] * reps),
+                                q_rest=np.stack([s_[ph].q_rest for s_ in sets] * reps),
+                                damping=np.stack([s_[ph].damping for s_ in sets] * reps))
+
+        sp = stacked(p)
+        t_b = t_all[b] if look else None
+        nxt_all = stacked(p + 1) if look else None
         try:
-            bs = simulate(y0, sp, ct, frames)
+            bs = simulate(y0, sp, ct, frames, nxt=nxt_all, t_switch=t_b)
         except SolverError as exc:
             raise SolverError(f"phase {p}: {exc.message}", frame=a) from None
         pos = positions(bs, sp, ct, frames)
@@ -406,7 +428,8 @@ def _greedy_phase_passes(body: BodyModel, thetas: List[Theta], edges: np.ndarray
                     one = SpringParams(kappa=sp.kappa[:C], q_rest=sp.q_rest[:C],
                                        damping=sp.damping[:C])
                     try:
-                        rb = simulate(my0, one, ct, frames)
+                        rb = simulate(my0, one, ct, frames, nxt=stacked(p + 1, 1) if look
+                                      else None, t_switch=t_b)
                     except SolverError:
                         continue
                     mq, mqd, moff = rb.q, rb.qd, 0
@@ -437,6 +460,13 @@ def _greedy_phase_passes(body: BodyModel, thetas: List[Theta], edges: np.ndarray
                 m0 = moff + c
                 best = (float(err[c]), sets[c][p], mq[:, m0], mqd[:, m0], mpos[:, m0])
                 start = my0[m0]
+                if look:
+                    # refinement trials look ahead with the chosen candidate's next springs
+                    # (fitted to the phase alone, the walking dev set went 0.145 -> 0.234 m)
+                    def sim_run(y0, sp_, ct_, fr, tols=(rtol, atol), nxt_=sets[c][p + 1]):
+                        return simulate(y0, sp_, ct_, fr, tols, nxt=nxt_, t_switch=t_b)
+                else:
+                    sim_run = simulate
                 # the phase's other candidates, closest first, for a backtrack from phase p + 1
                 run_.alts = [(float(err[c2]), c2, sets[c2][p], mq[:, moff + c2],
                               mqd[:, moff + c2], mpos[:, moff + c2], a, b)
@@ -445,7 +475,7 @@ def _greedy_phase_passes(body: BodyModel, thetas: List[Theta], edges: np.ndarray
                     before = best[0]
                     try:
                         best = _refine_round(best, start, contact, frames, q_tgt, ref,
-                                             before_p, score, simulate, positions,
+                                             before_p, score, sim_run, positions,
                                              mode=run_.mode, jac_tol=jac_tol)
                     except SolverError:
                         break
@@ -458,7 +488,7 @@ def _greedy_phase_passes(body: BodyModel, thetas: List[Theta], edges: np.ndarray
                     one = SpringParams(kappa=sp_b.kappa[None], q_rest=sp_b.q_rest[None],
                                        damping=sp_b.damping[None])
                     try:
-                        fb = simulate(start[None], one, contact, frames, tols=fine_tol)
+                        fb = sim_run(start[None], one, contact, frames, tols=fine_tol)
                     except SolverError:
                         fb = None
                     if fb is not None and fb.alive[0]:
@@ -469,7 +499,8 @@ def _greedy_phase_passes(body: BodyModel, thetas: List[Theta], edges: np.ndarray
                 run_.scores.append(best[0])
                 run_.springs.append(best[1])
                 run_.q[a:b], run_.qd[a:b] = best[2][:n], best[3][:n]
-                run_.y = np.concatenate([best[2][-1], best[3][-1]])
+                e = min(n, len(best[2]) - 1)     # the phase's end, before the lookahead
+                run_.y = np.concatenate([best[2][e], best[3][e]])
                 run_.kept.append(best[4][:n])
         if runs[0].failed is not None:
             raise runs[0].failed
@@ -515,7 +546,8 @@ def _backtrack(run_, alt: tuple) -> None:
     n = b - a
     run_.chosen[-1], run_.scores[-1], run_.springs[-1] = c, err, sp
     run_.q[a:b], run_.qd[a:b] = q[:n], qd[:n]
-    run_.y = np.concatenate([q[-1], qd[-1]])
+    e = min(n, len(q) - 1)               # the phase's end (before a lookahead's frames)
+    run_.y = np.concatenate([q[e], qd[e]])
     run_.kept[-1] = pos[:n]
 
 

@@ -293,7 +293,9 @@ def test_passes_that_kept_the_same_state_share_their_candidates_runs(synthetic, 
         except StopIteration as stop:
             out = stop.value
             break
-    assert sizes == [3, 3]                 # without the sharing: [3, 6]
+    # without the sharing phase 1 is a batch of 6 (with the lookahead, members holding a
+    # batch's steps down may be finished on their own: batches of 1)
+    assert sizes[0] == 3 and max(sizes) == 3, sizes
     (a, ca, sa), (b, cb, sb) = out
     assert ca == cb and sa == sb
     np.testing.assert_array_equal(a.q, b.q)
@@ -385,12 +387,16 @@ def test_a_refinement_trial_that_falls_through_the_floor_is_not_kept(synthetic, 
 
 
 def test_one_gauss_newton_round_undoes_more_of_a_shifted_rest_angle_than_the_offset_step(
-        synthetic):
+        synthetic, monkeypatch):
     """The same shifted Theta, one refinement round per phase, both modes in lockstep: the
     Gauss-Newton round (finite-difference Jacobian of the joints over every rest angle)
     brings the motion closer than the mean-offset round, and moves the shifted rest angles
-    back by most of the shift; an unknown mode is a typed error."""
+    back by most of the shift; an unknown mode is a typed error.  Without the lookahead: with
+    it, phase 0's rest angles are also fitted to phase 1's frames, which phase 1's shifted
+    springs spoil until phase 1 is refined."""
+    from core import pipeline
     from core.pipeline import _greedy_phase_passes
+    monkeypatch.setattr(pipeline, "LOOKAHEAD", 0.0)
     body, edges, th, truth, dofs, shifted = _shifted_rest_angles(synthetic)
 
     def passes(ps):
@@ -1155,3 +1161,40 @@ def test_per_phase_second_integration_keeps_the_output_on_the_searched_path(synt
     monkeypatch.setattr(pipeline, "_greedy_phase_passes", keep)
     run(tracks, jm, camera_model="weak_perspective", refine=0)
     assert np.abs(coarse[0].q - ref.q).max() > 1e-5
+
+
+def test_the_lookahead_judges_a_phase_by_where_its_candidate_leads(synthetic, monkeypatch):
+    """With a lookahead (core.pipeline.LOOKAHEAD) a phase's candidates are simulated on into
+    the next phase with their own springs of that phase and judged there too.  Candidate A
+    matches phase 0 exactly but its next springs lead away; B is slightly off in phase 0 and
+    leads on along the target: without the lookahead A wins phase 0, with it B does.  The
+    kept state is the one at the phase's end (not at the lookahead's): the stitched motion is
+    one continuous trajectory."""
+    from core import pipeline
+    from core.physics import BodyModel, simulate
+    jm, motions, thetas = synthetic
+    body = BodyModel.from_motion(motions[0], 75.0)
+    edges = np.array([0, S.N_FRAMES // 2, S.N_FRAMES])
+    th = thetas[1]
+    truth = simulate(body, th.q0, th.qd0, np.arange(S.N_FRAMES) / S.FPS, th.springs(),
+                     th.contact(0.0), phase_times=[edges[1] / S.FPS]).joint_positions()
+    target = truth - truth.mean(axis=1, keepdims=True)
+    away = th.q_rest.copy()
+    away[1] += 0.8 * np.sign(th.q_rest[1] + 0.1)          # A: its phase-1 springs lead away
+    near = th.q_rest.copy()
+    near[0] += 0.02                                          # B: a little off in phase 0
+    cands = [replace(th, q_rest=away), replace(th, q_rest=near)]
+
+    def greedy():
+        return _drain(pipeline._greedy_phase_simulation(body, cands, edges, S.FPS, target,
+                                                        S.N_FRAMES, rtol=1e-6, atol=1e-8,
+                                                        max_step=0.01))
+    monkeypatch.setattr(pipeline, "LOOKAHEAD", 0.0)
+    _, chosen_off, _ = greedy()
+    monkeypatch.setattr(pipeline, "LOOKAHEAD", 1.0)
+    sim, chosen_on, _ = greedy()
+    assert chosen_off == [0, 1]
+    assert chosen_on == [1, 1]
+    again = simulate(body, sim.q[0], sim.qd[0], sim.t, sim.springs, sim.contact,
+                     phase_times=sim.phase_times, rtol=1e-6, atol=1e-8)
+    np.testing.assert_allclose(again.q, sim.q, atol=1e-3)
