@@ -487,14 +487,18 @@ def _greedy_phase_passes(body: BodyModel, thetas: List[Theta], edges: np.ndarray
                     sp_b = best[1]
                     one = SpringParams(kappa=sp_b.kappa[None], q_rest=sp_b.q_rest[None],
                                        damping=sp_b.damping[None])
+                    # (to the phase's end only: the lookahead served the choice, whose score
+                    # is kept)
+                    fr_fine = frames[:len(frames) - look]
                     try:
-                        fb = sim_run(start[None], one, contact, frames, tols=fine_tol)
+                        fb = simulate(start[None], one, contact, fr_fine, tols=fine_tol)
                     except SolverError:
                         fb = None
                     if fb is not None and fb.alive[0]:
-                        fpos = positions(fb, one, contact, frames)[:, 0]
+                        fpos = positions(fb, one, contact, fr_fine)[:, 0]
                         if not _through_floor(fpos[:, None], floor)[0]:
-                            best = (score(fpos), sp_b, fb.q[:, 0], fb.qd[:, 0], fpos)
+                            best = (score(fpos) if not look else best[0], sp_b, fb.q[:, 0],
+                                    fb.qd[:, 0], fpos)
                 run_.chosen.append(c)
                 run_.scores.append(best[0])
                 run_.springs.append(best[1])
