@@ -183,6 +183,10 @@ def build_parser() -> argparse.ArgumentParser:
     ap.add_argument("--integrator", choices=("rosw", "dp5"),
                     help="integrator of the simulation: rosw (default: Rosenbrock-W, damping "
                          "implicit, about 2x faster) or dp5 (Dormand-Prince 5, the paper's)")
+    ap.add_argument("--lookahead", type=float, metavar="FRACTION",
+                    help="how far each phase's candidates are simulated on into the next phase "
+                         "and judged there too, 0 to 1 (default 1: the whole next phase; 0: "
+                         "the paper-like greedy choice, about a third faster, less accurate)")
     ap.add_argument("--knn-rows", default="auto", metavar="auto|all|N",
                     help="rows of D (slowest DCT components) in the k-NN: auto (default: all, or "
                          "the first only when the tracks are noisy), all, or a number")
@@ -779,6 +783,8 @@ def run(args: argparse.Namespace) -> dict:
         extra["refine_modes"] = pipeline.REFINE_MODE_CHOICES[args.refine_mode]
     if args.integrator is not None:
         extra["integrator"] = args.integrator
+    if args.lookahead is not None:
+        extra["lookahead"] = args.lookahead
     extra["knn_rows"] = pipeline.parse_knn_rows(args.knn_rows)
     result = pipeline.run(tracks, jm, body_height=args.height, body_mass=args.mass,
                           theta_choice=args.theta_choice, progress=progress, timings=timings,

@@ -506,7 +506,7 @@ def prepare_run(context, filepath: str = "") -> RunJob:
                    body_mass=float(props.effective("body_mass")),
                    camera_model=props.camera_model, theta_choice=props.theta_choice,
                    refine=int(props.refine), refine_modes=REFINE_MODE_CHOICES[props.refine_mode],
-                   integrator=props.integrator)
+                   integrator=props.integrator, lookahead=float(props.lookahead))
     return RunJob(tracks=tracks, model=model, model_label=label, options=options,
                   settings=settings, name=name, key=RUN_KEY_PREFIX + source,
                   given=filepath, notes=notes)

@@ -178,6 +178,14 @@ class MONOKINETICS_PG_scene(bpy.types.PropertyGroup):
                      "and the run closest to the tracks in 2D is kept"),
         items=REFINE_MODE_ITEMS, default='auto',
     )
+    lookahead: FloatProperty(
+        name="Lookahead",
+        description=("Closest per Phase: how far each phase's candidates are simulated on into "
+                     "the next phase and judged there too (fraction of that phase). 1: the "
+                     "whole next phase (default, a choice that leaves the body tipping over "
+                     "loses); 0: greedy, about a third faster, less accurate"),
+        default=1.0, min=0.0, max=1.0,   # core.pipeline.LOOKAHEAD (not imported at enable time)
+    )
     integrator: EnumProperty(
         name="Integrator",
         description="How the body simulation is integrated",

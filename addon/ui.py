@@ -116,6 +116,9 @@ class MONOKINETICS_PT_run(bpy.types.Panel):
         row = box.row()
         row.enabled = props.theta_choice == 'phase' and props.refine > 0
         row.prop(props, "refine_mode")
+        row = box.row()
+        row.enabled = props.theta_choice == 'phase'
+        row.prop(props, "lookahead")
         box.prop(props, "integrator")
         box.operator("monokinetics.reset_settings", icon='LOOP_BACK')
 

@@ -97,6 +97,8 @@ def _run(args: argparse.Namespace) -> int:
         extra["refine_modes"] = REFINE_MODE_CHOICES[args.refine_mode]
     if args.integrator is not None:
         extra["integrator"] = args.integrator
+    if args.lookahead is not None:
+        extra["lookahead"] = args.lookahead
     extra["knn_rows"] = parse_knn_rows(args.knn_rows)
     result = run(tracks, args.model, progress=progress, body_height=args.height,
                  body_mass=args.mass, n_neighbors=args.neighbors, camera_model=args.camera,
@@ -276,6 +278,10 @@ def main(argv: Optional[Sequence[str]] = None) -> int:
     rn.add_argument("--integrator", choices=("rosw", "dp5"),
                     help="integrator of the simulation: rosw (default: Rosenbrock-W, damping "
                          "implicit, about 2x faster) or dp5 (Dormand-Prince 5, the paper's)")
+    rn.add_argument("--lookahead", type=float, metavar="FRACTION",
+                    help="how far each phase's candidates are simulated on into the next phase "
+                         "and judged there too, 0 to 1 (default 1: the whole next phase; 0: "
+                         "the paper-like greedy choice, about a third faster, less accurate)")
     rn.add_argument("--knn-rows", default="auto", metavar="auto|all|N",
                     help="rows of D (slowest DCT components) in the k-NN: auto (default: all, or "
                          "the first only when the tracks are noisy), all, or a number")

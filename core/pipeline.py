@@ -275,7 +275,8 @@ def _greedy_phase_passes(body: BodyModel, thetas: List[Theta], edges: np.ndarray
                          should_cancel: Cancel = None,
                          backtracked: Optional[dict] = None,
                          fine_tol: Optional[Tuple[float, float]] = None,
-                         jac_tol: Optional[Tuple[float, float]] = None
+                         jac_tol: Optional[Tuple[float, float]] = None,
+                         lookahead: Optional[float] = None
                          ) -> Generator[int, None, list]:
     """Phase by phase, the spring set (of ``thetas``) that keeps the motion closest to the
     clip's NRSfM ``rough_c`` (F, 21, 3), centred per frame -- for several passes at once.
@@ -288,10 +289,10 @@ def _greedy_phase_passes(body: BodyModel, thetas: List[Theta], edges: np.ndarray
     frames so far after one rigid alignment (:func:`core.metrics.sequence_errors`), the
     simulation's frames mapped linearly onto the clip's ``clip_frames`` frames.
 
-    With :data:`LOOKAHEAD` > 0 every phase but the last is simulated on into the next phase
-    for that fraction of its frames (each candidate, and each refinement trial, with the
-    springs of the next phase of the candidate it came from) and judged on those frames too;
-    the state kept is the one at the phase's end.
+    With ``lookahead`` (default :data:`LOOKAHEAD`) > 0 every phase but the last is simulated
+    on into the next phase for that fraction of its frames (each candidate, and each
+    refinement trial, with the springs of the next phase of the candidate it came from) and
+    judged on those frames too; the state kept is the one at the phase's end.
 
     A pass ``passes[k] = (r, mode)`` (or ``r``, with :data:`REFINE_MODE`) with ``r`` > 0 refines:
     after the choice, up to ``r`` rounds of :func:`_refine_round` move the kept spring set's rest
@@ -315,6 +316,7 @@ def _greedy_phase_passes(body: BodyModel, thetas: List[Theta], edges: np.ndarray
     """
     from .physics.fit_sim import simulate_batch
     from .physics.forces import ContactParams, SpringParams
+    lookahead = LOOKAHEAD if lookahead is None else float(lookahead)
     edges = np.asarray(edges, dtype=int)
     F, P, C = int(edges[-1]), len(edges) - 1, len(thetas)
     t_all = np.arange(F) / fps
@@ -373,7 +375,7 @@ def _greedy_phase_passes(body: BodyModel, thetas: List[Theta], edges: np.ndarray
         a, b = int(edges[p]), int(edges[p + 1])
         last = p == P - 1
         # the lookahead's frames after the phase's end (frame b, the next phase's first)
-        look = 0 if last else min(int(round(LOOKAHEAD * (int(edges[p + 2]) - b))), F - 1 - b)
+        look = 0 if last else min(int(round(lookahead * (int(edges[p + 2]) - b))), F - 1 - b)
         frames = np.arange(a, b if last else b + 1 + look)
         live = [k for k, r in enumerate(runs) if r.failed is None]
         if p == 0:
@@ -827,7 +829,7 @@ def run_steps(tracks: Tracks2D, model: ModelLike, *, body_height: Optional[float
               theta_choice: str = "phase", refine: int = REFINE,
               refine_modes: Union[str, Tuple[str, ...]] = "auto",
               integrator: str = INTEGRATOR, knn_rows: Union[str, int, None] = "auto",
-              pass_choice: str = PASS_CHOICE,
+              pass_choice: str = PASS_CHOICE, lookahead: Optional[float] = None,
               timings: Optional[Dict[str, float]] = None, info: Optional[dict] = None,
               should_cancel: Cancel = None
               ) -> Generator[Union[Tuple[float, str], Result], None, Result]:
@@ -907,6 +909,11 @@ def run_steps(tracks: Tracks2D, model: ModelLike, *, body_height: Optional[float
         score on noisy ones (residual above :data:`NOISY_RESIDUAL`), where the tracks' noise
         swamps the passes' reprojection differences (``info["pass_choice"]``; better for the
         walking dev set at 20 % noise, worse for the lifts).
+    lookahead : float, optional
+        ``theta_choice="phase"`` only: how far each phase's candidates and refinement trials
+        are simulated on into the next phase and judged there too, as a fraction of its frames
+        (0 to 1; default :data:`LOOKAHEAD`, 1.0; beyond the paper).  0 is about a third
+        faster and, on the walking dev set, 0.208 against 0.145 m (docs/evaluation.md).
     knn_rows : "auto", int or None
         Rows of ``D`` (the slowest DCT components) in the k-NN features (beyond the paper).
         ``"auto"`` (default): the model's setting (``knn["dct_rows"]``, all rows in the bundled
@@ -962,6 +969,11 @@ def run_steps(tracks: Tracks2D, model: ModelLike, *, body_height: Optional[float
         raise InvalidValueError(f"refine_modes: expected 'offset' and/or 'gauss-newton', got "
                                 f"{refine_modes!r}")
     check_integrator(integrator)
+    lookahead = LOOKAHEAD if lookahead is None else lookahead
+    if not (isinstance(lookahead, (int, float, np.floating, np.integer))
+            and 0.0 <= float(lookahead) <= 1.0):
+        raise InvalidValueError(f"lookahead must be a fraction of a phase from 0 to 1, got "
+                                f"{lookahead!r}", path=tracks.source or None)
     if pass_choice not in PASS_CHOICES:
         raise InvalidValueError(f"pass_choice must be one of {', '.join(PASS_CHOICES)}, got "
                                 f"{pass_choice!r}")
@@ -1141,7 +1153,7 @@ def run_steps(tracks: Tracks2D, model: ModelLike, *, body_height: Optional[float
             gen = _greedy_phase_passes(body, thetas, edges, tracks.fps, rough_c, F,
                                        **tol_search,
                                        passes=passes, should_cancel=should_cancel,
-                                       backtracked=back,
+                                       backtracked=back, lookahead=float(lookahead),
                                        fine_tol=((tol["rtol"], tol["atol"]) if per_phase_fine
                                                  else None),
                                        jac_tol=(tuple(map(float, JACOBIAN_TOLERANCES))

@@ -8,7 +8,8 @@ settings (``_offset``: the default before the Gauss-Newton refinement, 2026-12-2
 ``_31cycle_offset``: walking, the 31-cycle model before the SQP 5/1/2 refit, offset refinement;
 ``_dp5``: the same with the DP5 integrator and the earlier NRSfM-score guard of the
 refinement, 2026-12-20; ``_refine0``: the per-phase choice without rest-angle refinement, DP5;
-``_best``, ``_first``; ``_4th_session``: lifting, the fourth session's full run, the last with
+``_best``, ``_first``; ``_8th_session``: the eighth session's full runs (at 80ac28e), the last
+before the per-phase lookahead; ``_4th_session``: lifting, the fourth session's full run, the last with
 the Theta fits to the lifts' own mocap for E_lv, which later runs skip with ``--no-mocap-fit``).
 """
 from __future__ import annotations
@@ -83,7 +84,9 @@ def main(argv=None) -> int:
     args = ap.parse_args(argv)
     for cat in ("walking", "lifting"):
         runs = [(lab, args.eval / f"pipeline_{cat}{suf}.json") for lab, suf in
-                (("phase (default)", ""), ("phase, fourth session", "_4th_session"),
+                (("phase (default)", ""),
+                 ("phase, no lookahead (eighth session)", "_8th_session"),
+                 ("phase, fourth session", "_4th_session"),
                  ("phase, offset refinement only", "_offset"),
                  ("31-cycle model, offset refinement only", "_31cycle_offset"),
                  ("phase, DP5, 3D guard", "_dp5"),

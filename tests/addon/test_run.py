@@ -358,6 +358,8 @@ def test_run_bakes_one_collection(scenario, inputs):
     assert scenario["refine_mode_options"] == {
         "offset": ["offset"], "gauss-newton": ["gauss-newton"],
         "both": ["offset", "gauss-newton"], "auto": "auto"}
+    # ... and so does the Lookahead
+    assert scenario["lookahead_option"] == pytest.approx(0.25)
     assert scenario["props_after_run"] == pytest.approx(dict(
         body_height=1.82, body_mass=81.0, model="lifting", grf_scale=800.0,
         torque_scale=400.0))

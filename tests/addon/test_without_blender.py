@@ -57,3 +57,19 @@ def test_missing_bpy_fails_only_when_required(tmp_path, require, outcome):
     assert outcome in tail, proc.stdout[-3000:]
     assert "bpy does not import" in proc.stdout
     assert (proc.returncode != 0) == (require == "1")
+
+
+def test_panel_defaults_match_the_pipelines():
+    """The panel's defaults are written out in addon/properties.py (drawing the panel imports
+    no core module): they must be the pipeline's own."""
+    import re
+    from core import pipeline
+    text = (ROOT / "addon" / "properties.py").read_text()
+
+    def default(prop: str) -> str:
+        m = re.search(rf"\n    {prop}: \w+Property\((.*?)\n    \)", text, re.S)
+        assert m, prop
+        return re.search(r"default=([^,\s]+)", m.group(1)).group(1)
+    assert float(default("lookahead")) == pipeline.LOOKAHEAD
+    assert int(default("refine")) == pipeline.REFINE
+    assert default("integrator").strip("'\"") == pipeline.INTEGRATOR

@@ -523,6 +523,9 @@ def test_bad_arguments(synthetic, own_runs):
         list(run_steps(tracks, jm, category="walking"))
     with pytest.raises(ModelFileError, match="not found"):
         list(run_steps(tracks, "no_such_model_anywhere"))
+    for bad in (-0.1, 1.5, float("nan"), "1"):
+        with pytest.raises(InvalidValueError, match="lookahead"):
+            list(run_steps(tracks, jm, lookahead=bad))
 
 
 # ------------------------------------------------------------------ the bundled walking model
@@ -1198,3 +1201,20 @@ def test_the_lookahead_judges_a_phase_by_where_its_candidate_leads(synthetic, mo
     again = simulate(body, sim.q[0], sim.qd[0], sim.t, sim.springs, sim.contact,
                      phase_times=sim.phase_times, rtol=1e-6, atol=1e-8)
     np.testing.assert_allclose(again.q, sim.q, atol=1e-3)
+
+
+def test_the_lookahead_argument_reaches_the_per_phase_choice(synthetic, own_runs, monkeypatch):
+    """run(lookahead=x) is the per-phase choice's lookahead (default: core.pipeline.LOOKAHEAD)."""
+    from core import pipeline
+    seen = []
+    original = pipeline._greedy_phase_passes
+
+    def spy(*a, **k):
+        seen.append(k.get("lookahead"))
+        return original(*a, **k)
+    monkeypatch.setattr(pipeline, "_greedy_phase_passes", spy)
+    jm, tracks = synthetic[0], own_runs[1][0]
+    run(tracks, jm, camera_model="weak_perspective", refine=0, lookahead=0.25)
+    monkeypatch.setattr(pipeline, "LOOKAHEAD", 0.5)
+    run(tracks, jm, camera_model="weak_perspective", refine=0)
+    assert seen == [0.25, 0.5]

@@ -535,6 +535,10 @@ def main_mode() -> None:
         modes[name] = mod("addon.operators").prepare_run(bpy.context).options["refine_modes"]
     result["refine_mode_options"] = {k: list(v) if not isinstance(v, str) else v
                                      for k, v in modes.items()}
+    pg.lookahead = 0.25
+    result["lookahead_option"] = mod("addon.operators").prepare_run(bpy.context).options[
+        "lookahead"]
+    pg.lookahead = 1.0
 
     step("disable")
     bpy.ops.preferences.addon_disable(module=MODULE)
