@@ -56,6 +56,8 @@ def main(argv=None) -> int:
     ap.add_argument("--refine-mode", choices=tuple(MODES), default="auto")
     ap.add_argument("--refine", type=int, default=1)
     ap.add_argument("--noise", type=float, default=0.0, help="2D noise, fraction of body height")
+    ap.add_argument("--lookahead", type=float,
+                    help="the per-phase choice's lookahead (default core.pipeline.LOOKAHEAD)")
     ap.add_argument("--json", type=Path, help="write the rows and the mean here")
     ap.add_argument("--moving", type=int, metavar="PATHS", default=0,
                     help="instead of the static cameras: the harness's first PATHS random moving "
@@ -88,7 +90,7 @@ def main(argv=None) -> int:
         c0 = time.process_time()
         res = run(tracks, fold, body_height=ep._height_of(pos), body_mass=jm.body_mass,
                   refine=args.refine, refine_modes=MODES[args.refine_mode], info=info,
-                  timings=tim)
+                  timings=tim, lookahead=args.lookahead)
         e = ep.final_errors(res.positions, pos)
         if args.save:
             args.save.mkdir(parents=True, exist_ok=True)
