@@ -146,7 +146,7 @@ WHOLE_THETA_FINE = True
 #: kept is the one at the phase's end.  A choice that leaves the body falling (its trunk
 #: tipping over within the next phase) then loses to one that keeps it upright.  0: off.
 #: Chosen on the walking dev set (0: 0.208, 0.5: 0.150, 1.0: 0.145, 2.0 phases: 0.163 m);
-#: held out, walking test cycles 0.272 -> 0.189 m, lifts 0.185 -> 0.179 m, at about 1.6x the
+#: held out, walking test cycles 0.272 -> 0.189 m, lifts 0.185 -> 0.179 m, at 1.5-2.1x the
 #: simulation time (docs/evaluation.md, ninth session).
 LOOKAHEAD = 1.0
 #: Stages timed in ``timings`` (seconds).
