@@ -430,8 +430,7 @@ def _greedy_phase_passes(body: BodyModel, thetas: List[Theta], edges: np.ndarray
                     tries += 1
                     _backtrack(run_, run_.alts.pop(0))
                     my0 = np.repeat(run_.y[None], C, axis=0)
-                    one = SpringParams(kappa=sp.kappa[:C], q_rest=sp.q_rest[:C],
-                                       damping=sp.damping[:C])
+                    one = stacked(p, 1)
                     try:
                         rb = simulate(my0, one, ct, frames, nxt=stacked(p + 1, 1) if look
                                       else None, t_switch=t_b)
@@ -507,9 +506,7 @@ def _greedy_phase_passes(body: BodyModel, thetas: List[Theta], edges: np.ndarray
                 run_.chosen.append(c)
                 run_.scores.append(best[0])
                 run_.springs.append(best[1])
-                run_.q[a:b], run_.qd[a:b] = best[2][:n], best[3][:n]
-                e = min(n, len(best[2]) - 1)     # the phase's end, before the lookahead
-                run_.y = np.concatenate([best[2][e], best[3][e]])
+                _keep_states(run_, best[2], best[3], a, b)
                 run_.kept.append(best[4][:n])
         if runs[0].failed is not None:
             raise runs[0].failed
@@ -552,12 +549,19 @@ def _backtrack(run_, alt: tuple) -> None:
     springs, q, qd, joint positions, first frame, end frame) of that phase
     (:func:`_greedy_phase_passes`)."""
     err, c, sp, q, qd, pos, a, b = alt
-    n = b - a
     run_.chosen[-1], run_.scores[-1], run_.springs[-1] = c, err, sp
+    _keep_states(run_, q, qd, a, b)
+    run_.kept[-1] = pos[:b - a]
+
+
+def _keep_states(run_, q, qd, a: int, b: int) -> None:
+    """Write a phase's simulated states (frames a, a + 1, ..., then the next phase's frame b
+    and any lookahead frames) into the pass: frames a .. b - 1, and the state at frame b, where
+    the next phase starts (:func:`_greedy_phase_passes`)."""
+    n = b - a
     run_.q[a:b], run_.qd[a:b] = q[:n], qd[:n]
-    e = min(n, len(q) - 1)               # the phase's end (before a lookahead's frames)
+    e = min(n, len(q) - 1)               # the phase's end (the last phase has no frame b)
     run_.y = np.concatenate([q[e], qd[e]])
-    run_.kept[-1] = pos[:n]
 
 
 def _refine_round(best: tuple, start: np.ndarray, contact, frames: np.ndarray,

@@ -310,17 +310,23 @@ def _drain(gen):
             return stop.value
 
 
-def _shifted_rest_angles(synthetic):
-    """Sequence 1's body, two phase edges, its Theta, its own centred simulated motion, the
-    knee and hip flexion DOFs, and its Theta with those rest angles shifted by 0.15 rad."""
+def _own_motion(synthetic, body_of: int = 1):
+    """A body (from sequence ``body_of``'s motion), two phase edges, sequence 1's Theta and
+    its own simulated motion on that body, centred per frame."""
     from core.physics import BodyModel, simulate
     jm, motions, thetas = synthetic
-    body = BodyModel.from_motion(motions[1], 75.0)
+    body = BodyModel.from_motion(motions[body_of], 75.0)
     edges = np.array([0, S.N_FRAMES // 2, S.N_FRAMES])
     th = thetas[1]
     truth = simulate(body, th.q0, th.qd0, np.arange(S.N_FRAMES) / S.FPS, th.springs(),
                      th.contact(0.0), phase_times=[edges[1] / S.FPS]).joint_positions()
-    truth = truth - truth.mean(axis=1, keepdims=True)
+    return body, edges, th, truth - truth.mean(axis=1, keepdims=True)
+
+
+def _shifted_rest_angles(synthetic):
+    """Sequence 1's body, two phase edges, its Theta, its own centred simulated motion, the
+    knee and hip flexion DOFs, and its Theta with those rest angles shifted by 0.15 rad."""
+    body, edges, th, truth = _own_motion(synthetic)
     dofs = [sk.DOF_NAMES.index(n) - 6 for n in ("l_shank.flexion", "r_shank.flexion",
                                                 "l_thigh.flexion", "r_thigh.flexion")]
     shift = np.zeros_like(th.q_rest)
@@ -1174,14 +1180,8 @@ def test_the_lookahead_judges_a_phase_by_where_its_candidate_leads(synthetic, mo
     kept state is the one at the phase's end (not at the lookahead's): the stitched motion is
     one continuous trajectory."""
     from core import pipeline
-    from core.physics import BodyModel, simulate
-    jm, motions, thetas = synthetic
-    body = BodyModel.from_motion(motions[0], 75.0)
-    edges = np.array([0, S.N_FRAMES // 2, S.N_FRAMES])
-    th = thetas[1]
-    truth = simulate(body, th.q0, th.qd0, np.arange(S.N_FRAMES) / S.FPS, th.springs(),
-                     th.contact(0.0), phase_times=[edges[1] / S.FPS]).joint_positions()
-    target = truth - truth.mean(axis=1, keepdims=True)
+    from core.physics import simulate
+    body, edges, th, target = _own_motion(synthetic, body_of=0)
     away = th.q_rest.copy()
     away[1] += 0.8 * np.sign(th.q_rest[1] + 0.1)          # A: its phase-1 springs lead away
     near = th.q_rest.copy()
